@@ -1,0 +1,151 @@
+//! The `actor` command line: arguments, validated into typed options in one step.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::{Args, Parser, Subcommand};
+use proto::{Action, MapName};
+
+use crate::sim::{Env, seeded_rng, uniform_index};
+use crate::{bench, picture, random_agent};
+
+/// The L-SA actor and its built-in first-person simulator.
+#[derive(Debug, Parser)]
+#[command(name = "actor", version, about)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The actor's subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Play episodes with a uniformly random agent and print per-target success rates.
+    Random(RandomArgs),
+    /// Write PNGs of the first observation and a top-down map of one random episode.
+    Render(RenderArgs),
+    /// Measure simulator steps and rendered frames per second on one thread.
+    Bench(BenchArgs),
+}
+
+/// `actor random`.
+#[derive(Debug, Args)]
+pub struct RandomArgs {
+    /// Map to play.
+    #[arg(long, default_value = "studio-2n2h")]
+    pub map: MapName,
+    /// Episodes to play.
+    #[arg(long, default_value_t = 100_000, value_parser = clap::value_parser!(u64).range(1..))]
+    pub episodes: u64,
+    /// Seed of the run; episode i uses (seed, i), so results do not depend on --threads.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Threads to play on.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=256))]
+    pub threads: u64,
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `actor render`.
+#[derive(Debug, Args)]
+pub struct RenderArgs {
+    /// Map to render.
+    #[arg(long, default_value = "studio-2n2h")]
+    pub map: MapName,
+    /// Seed of the episode.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Directory to write the PNGs into (created if missing).
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// `actor bench`.
+#[derive(Debug, Args)]
+pub struct BenchArgs {
+    /// Map to step.
+    #[arg(long, default_value = "studio-2n2h")]
+    pub map: MapName,
+    /// Seconds to run.
+    #[arg(long, default_value_t = 5.0, value_parser = positive_seconds)]
+    pub seconds: f64,
+    /// Print one JSON object instead of a line.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn positive_seconds(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v > 0.0 && v.is_finite() => Ok(v),
+        _ => Err(format!("`{s}` is not a positive number of seconds")),
+    }
+}
+
+/// Runs a parsed command.
+pub fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Random(args) => {
+            let tally = random_agent::play_parallel(
+                args.map,
+                args.seed,
+                args.episodes,
+                args.threads as usize,
+            );
+            let report = random_agent::Report::new(args.map, &tally);
+            if args.json {
+                println!("{}", serde_json::to_string(&report)?);
+            } else {
+                print!("{}", report.to_table());
+            }
+        }
+        Command::Render(args) => render(&args)?,
+        Command::Bench(args) => {
+            let report = bench::run(args.map, args.seconds);
+            if args.json {
+                println!("{}", serde_json::to_string(&report)?);
+            } else {
+                println!(
+                    "{}: {:.0} agent steps/s, {:.0} frames/s (42x42 RGB-D) on {} thread",
+                    report.map, report.steps_per_sec, report.frames_per_sec, report.threads
+                );
+            }
+        }
+    }
+    Ok(())
+}
+
+fn render(args: &RenderArgs) -> Result<()> {
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create {}", args.out.display()))?;
+    let mut env = Env::new(args.map, args.seed);
+    let mut rng = seeded_rng(args.seed, 1);
+    env.reset(uniform_index(&mut rng, args.map.targets().len()));
+    picture::write_stack(
+        env.observation(),
+        &args.out.join("observation.png"),
+        &args.out.join("depth.png"),
+    )?;
+    let mut path = vec![env.position()];
+    while !env.step(Action::ALL[uniform_index(&mut rng, 3)]).done() {
+        path.push(env.position());
+    }
+    path.push(env.position());
+    let heading = crate::sim::bam_to_degrees(env.heading());
+    picture::write_top_down(
+        env.geometry(),
+        env.items(),
+        &path,
+        heading,
+        &args.out.join("top_down.png"),
+    )?;
+    println!(
+        "wrote observation.png, depth.png and top_down.png to {} (instruction {}: {})",
+        args.out.display(),
+        env.instruction(),
+        args.map.targets()[env.instruction()].class
+    );
+    Ok(())
+}

@@ -1,0 +1,13 @@
+//! The actor: the built-in simulator ([`sim`]) and the commands that drive it without a
+//! policy: the uniformly random agent ([`random_agent`]), pictures of what the agent sees
+//! ([`picture`]) and the simulator benchmark ([`bench`]).
+//!
+//! The actor does not own the goal storage, the learning rules or the network: those belong
+//! to the storage daemon and the learner, and reach it over the channels of `proto`.
+
+pub mod bench;
+pub mod cli;
+pub mod picture;
+pub mod random_agent;
+pub mod sim;
+pub mod stats;

@@ -1,0 +1,128 @@
+//! Pictures for people: an observation stack as PNGs and a top-down map of an episode.
+
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use image::{GrayImage, Luma, Rgb, RgbImage};
+use nalgebra::Point2;
+use plotters::prelude::*;
+use proto::{Difficulty, FRAME_BYTES, FRAME_STACK, OBS_HEIGHT, OBS_WIDTH, PLANE_BYTES};
+
+use crate::sim::map::MapGeometry;
+use crate::sim::{Item, PLAYER_HALF_WIDTH, look};
+
+/// Pixels per observation pixel in the PNGs.
+const UPSCALE: u32 = 8;
+/// Gap between frames, in PNG pixels.
+const GAP: u32 = 6;
+
+fn stack_canvas_width() -> u32 {
+    FRAME_STACK as u32 * (OBS_WIDTH as u32 * UPSCALE + GAP) - GAP
+}
+
+/// Writes the four frames of `stack` side by side, oldest left: `rgb_path` in colour and
+/// `depth_path` in grey (near is bright), each pixel upscaled 8×.
+pub fn write_stack(stack: &[u8], rgb_path: &Path, depth_path: &Path) -> Result<()> {
+    let (w, h) = (stack_canvas_width(), OBS_HEIGHT as u32 * UPSCALE);
+    let mut rgb = RgbImage::from_pixel(w, h, Rgb([255, 255, 255]));
+    let mut depth = GrayImage::from_pixel(w, h, Luma([255]));
+    for (f, frame) in stack.chunks_exact(FRAME_BYTES).enumerate() {
+        let x0 = f as u32 * (OBS_WIDTH as u32 * UPSCALE + GAP);
+        for y in 0..h {
+            for x in 0..OBS_WIDTH as u32 * UPSCALE {
+                let i = (y / UPSCALE) as usize * OBS_WIDTH + (x / UPSCALE) as usize;
+                let px = Rgb([frame[i], frame[PLANE_BYTES + i], frame[2 * PLANE_BYTES + i]]);
+                rgb.put_pixel(x0 + x, y, px);
+                depth.put_pixel(x0 + x, y, Luma([255 - frame[3 * PLANE_BYTES + i]]));
+            }
+        }
+    }
+    rgb.save(rgb_path)
+        .with_context(|| format!("cannot write {}", rgb_path.display()))?;
+    depth
+        .save(depth_path)
+        .with_context(|| format!("cannot write {}", depth_path.display()))?;
+    Ok(())
+}
+
+/// Draws the map from above: walls, the 450-unit hard radius around the start, the targets
+/// (filled in their class colour, hard ones outlined in red), the agent's path and its final
+/// position and heading.
+pub fn write_top_down(
+    geometry: &MapGeometry,
+    items: &[Item],
+    path: &[Point2<f64>],
+    heading_deg: f64,
+    out: &Path,
+) -> Result<()> {
+    let draw = || -> Result<(), Box<dyn std::error::Error>> {
+        let root = BitMapBackend::new(out, (640, 640)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let (lo, hi) = (geometry.room.min, geometry.room.max);
+        let pad = 16.0;
+        let mut chart = ChartBuilder::on(&root)
+            .margin(8)
+            .build_cartesian_2d(lo.x - pad..hi.x + pad, lo.y - pad..hi.y + pad)?;
+        chart.draw_series(geometry.walls.iter().map(|w| {
+            PathElement::new(vec![(w.a.x, w.a.y), (w.b.x, w.b.y)], BLACK.stroke_width(4))
+        }))?;
+        let s = geometry.start;
+        let r = geometry.hard_min_start_distance;
+        let circle: Vec<(f64, f64)> = (0..=180)
+            .map(|i| {
+                let a = i as f64 / 180.0 * std::f64::consts::TAU;
+                (s.x + r * a.cos(), s.y + r * a.sin())
+            })
+            .filter(|(x, y)| *x >= lo.x && *x <= hi.x && *y >= lo.y && *y <= hi.y)
+            .collect();
+        chart.draw_series(
+            circle
+                .iter()
+                .map(|&(x, y)| Circle::new((x, y), 1, RGBColor(200, 60, 60).filled())),
+        )?;
+        for item in items {
+            let [r, g, b] = look::main_colour(item.look);
+            let h = crate::sim::ITEM_HALF_WIDTH;
+            let (x, y) = (item.pos.x, item.pos.y);
+            chart.draw_series(std::iter::once(Rectangle::new(
+                [(x - h, y - h), (x + h, y + h)],
+                RGBColor(r, g, b).filled(),
+            )))?;
+            let edge = if item.spec.difficulty == Difficulty::Hard {
+                RGBColor(220, 0, 0)
+            } else {
+                BLACK
+            };
+            chart.draw_series(std::iter::once(Rectangle::new(
+                [(x - h, y - h), (x + h, y + h)],
+                edge.stroke_width(2),
+            )))?;
+        }
+        let line: Vec<(f64, f64)> = path.iter().map(|p| (p.x, p.y)).collect();
+        chart.draw_series(std::iter::once(PathElement::new(
+            line,
+            RGBColor(30, 90, 220).stroke_width(2),
+        )))?;
+        chart.draw_series(std::iter::once(Circle::new(
+            (s.x, s.y),
+            4,
+            RGBColor(30, 90, 220).filled(),
+        )))?;
+        if let Some(end) = path.last() {
+            let a = heading_deg.to_radians();
+            let tip = (end.x + 40.0 * a.cos(), end.y + 40.0 * a.sin());
+            let half = PLAYER_HALF_WIDTH;
+            chart.draw_series(std::iter::once(Rectangle::new(
+                [(end.x - half, end.y - half), (end.x + half, end.y + half)],
+                RGBColor(30, 90, 220).stroke_width(2),
+            )))?;
+            chart.draw_series(std::iter::once(PathElement::new(
+                vec![(end.x, end.y), tip],
+                RGBColor(30, 90, 220).stroke_width(3),
+            )))?;
+        }
+        root.present()?;
+        Ok(())
+    };
+    draw().map_err(|e| anyhow::anyhow!("cannot draw {}: {e}", out.display()))
+}

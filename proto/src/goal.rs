@@ -1,0 +1,57 @@
+//! Goal states: the observation stack an actor acted on when it reached its target,
+//! actor → storage daemon. Nothing is dropped (the publisher waits).
+
+use std::fmt;
+
+use iceoryx2::prelude::*;
+
+use crate::geometry::{MAX_ACTORS, STACK_BYTES};
+use crate::services::{EXTRA_SUBSCRIBERS, PubSubFactory, PubSubShape, ServiceNames, open_pub_sub};
+use crate::version::{ProtoError, versioned};
+
+/// A goal state, labelled with the instruction it fulfilled.
+#[derive(Clone, Copy, ZeroCopySend)]
+#[type_name("lsa::GoalState")]
+#[repr(C)]
+pub struct GoalState {
+    /// [`crate::PROTOCOL_VERSION`] of the sender.
+    pub version: u32,
+    /// The actor that reached the goal.
+    pub actor_id: u32,
+    /// The actor's episode counter.
+    pub episode_id: u64,
+    /// Instruction index: the label.
+    pub label: u32,
+    /// Padding, zero.
+    pub reserved: u32,
+    /// The observation stack, `[16][42][42]`.
+    pub observation: [u8; STACK_BYTES],
+}
+
+versioned!(GoalState, "goal-state");
+
+impl fmt::Debug for GoalState {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("GoalState")
+            .field("version", &self.version)
+            .field("actor_id", &self.actor_id)
+            .field("episode_id", &self.episode_id)
+            .field("label", &self.label)
+            .finish_non_exhaustive()
+    }
+}
+
+/// Opens (or creates) the goal-state service of a run.
+pub fn open_service<S: iceoryx2::service::Service>(
+    node: &Node<S>,
+    names: &ServiceNames,
+) -> Result<PubSubFactory<S, GoalState>, ProtoError> {
+    let shape = PubSubShape {
+        publishers: MAX_ACTORS + EXTRA_SUBSCRIBERS,
+        subscribers: 2,
+        buffer: 16,
+        history: 0,
+        safe_overflow: false,
+    };
+    open_pub_sub(node, "goal-state", &names.goal_states(), shape)
+}

@@ -1,0 +1,157 @@
+//! The contract between the processes of an L-SA run.
+//!
+//! Actors, the storage daemon and the learner agree on three things, all defined here and
+//! nowhere else: the geometry of an observation ([`geometry`]), the targets and maps and what
+//! an instruction index means on each map ([`maps`]), and the iceoryx2 channels that connect
+//! them, one module per channel with its `#[repr(C)]` payload and the service settings every
+//! process must use ([`rollout`], [`goal`], [`episode`], [`querying`], [`sampling`],
+//! [`weights`]). Service names are derived from a run prefix ([`services`]), so two runs or two
+//! tests on one machine never see each other. Every payload carries [`PROTOCOL_VERSION`], which
+//! receivers check with [`Versioned::check_version`].
+//!
+//! This crate holds no behaviour beyond that: no simulator, no learning rule, no process logic.
+#![warn(missing_docs)]
+
+pub mod episode;
+pub mod geometry;
+pub mod goal;
+pub mod maps;
+pub mod querying;
+pub mod rollout;
+pub mod sampling;
+pub mod services;
+pub mod version;
+pub mod weights;
+
+pub use geometry::*;
+pub use maps::{Difficulty, MapName, TargetClass, TargetSpec};
+pub use services::{ServiceNames, run_config};
+pub use version::{PROTOCOL_VERSION, ProtoError, Versioned};
+
+#[cfg(test)]
+mod tests {
+    use std::mem::{align_of, size_of};
+
+    use iceoryx2::prelude::*;
+
+    use super::*;
+    use crate::episode::EpisodeResult;
+    use crate::goal::GoalState;
+    use crate::querying::QueryingDistribution;
+    use crate::rollout::Rollout;
+    use crate::sampling::{MAX_SUPCON_BATCH, SamplingRequest, SamplingResponse};
+    use crate::weights::WeightsHeader;
+
+    #[test]
+    fn observation_constants_match_the_spec() {
+        assert_eq!(STACK_CHANNELS, 16);
+        assert_eq!(STACK_BYTES, 16 * 42 * 42);
+        assert_eq!(STACK_BYTES, 28_224);
+        assert_eq!(FRAME_BYTES * FRAME_STACK, STACK_BYTES);
+    }
+
+    /// Each payload is its fields laid end to end with no hidden padding, so what one process
+    /// writes another reads byte for byte. The sums are written out field by field.
+    #[test]
+    fn payload_sizes_and_alignment_are_what_the_fields_say() {
+        // version, actor_id, episode_id, behaviour_version, instruction, steps,
+        // rewards, actions, outcome, reserved, observations
+        let rollout = 4 + 4 + 8 + 8 + 4 + 4 + 4 * 30 + 30 + 1 + 1 + 30 * 28_224;
+        assert_eq!(size_of::<Rollout>(), rollout);
+        assert_eq!(align_of::<Rollout>(), 8);
+        // version, actor_id, episode_id, label, reserved, observation
+        assert_eq!(size_of::<GoalState>(), 4 + 4 + 8 + 4 + 4 + 28_224);
+        // version, actor_id, episode_id, behaviour_version, instruction, steps, outcome,
+        // reserved[3], episode_return
+        assert_eq!(
+            size_of::<EpisodeResult>(),
+            4 + 4 + 8 + 8 + 4 + 4 + 1 + 3 + 4
+        );
+        // version, n_targets, goal_states, warmup, updates, revision, probabilities, flag, pad
+        assert_eq!(
+            size_of::<QueryingDistribution>(),
+            4 + 4 + 8 + 8 + 8 + 8 + 8 * 8 + 1 + 7
+        );
+        assert_eq!(size_of::<SamplingRequest>(), 4 + 4 + 8 + 8);
+        assert_eq!(
+            size_of::<SamplingResponse>(),
+            4 + 4 + 8 + 4 + 4 + 4 * MAX_SUPCON_BATCH + MAX_SUPCON_BATCH * 28_224
+        );
+        assert_eq!(size_of::<WeightsHeader>(), 4 + 4 + 8 + 8 + 8);
+        for align in [
+            align_of::<GoalState>(),
+            align_of::<EpisodeResult>(),
+            align_of::<QueryingDistribution>(),
+            align_of::<SamplingRequest>(),
+            align_of::<SamplingResponse>(),
+            align_of::<WeightsHeader>(),
+        ] {
+            assert_eq!(align, 8);
+        }
+    }
+
+    #[test]
+    fn a_version_mismatch_is_reported_with_both_versions_and_the_channel() {
+        let mut result = EpisodeResult {
+            version: PROTOCOL_VERSION,
+            actor_id: 3,
+            episode_id: 9,
+            behaviour_version: 0,
+            instruction: 1,
+            steps: 20,
+            outcome: 0,
+            reserved: [0; 3],
+            episode_return: -0.3,
+        };
+        assert_eq!(result.check_version(), Ok(()));
+        result.version = PROTOCOL_VERSION + 1;
+        let err = result.check_version().unwrap_err();
+        assert_eq!(
+            err,
+            ProtoError::VersionMismatch {
+                channel: "episode-result",
+                expected: PROTOCOL_VERSION,
+                found: PROTOCOL_VERSION + 1
+            }
+        );
+        let text = err.to_string();
+        assert!(
+            text.contains("episode-result") && text.contains(&format!("{}", PROTOCOL_VERSION + 1)),
+            "{text}"
+        );
+    }
+
+    /// Every channel opens under a test-unique prefix with room for 64 actors, and a second
+    /// open (as a second process would) gets the same settings back.
+    #[test]
+    fn services_open_with_room_for_64_actors() {
+        let prefix = format!("proto-test-{}", std::process::id());
+        let config = run_config(&prefix).unwrap();
+        let names = ServiceNames::new(&prefix).unwrap();
+        let node = NodeBuilder::new()
+            .config(&config)
+            .create::<ipc::Service>()
+            .unwrap();
+
+        let rollouts = rollout::open_service(&node, &names).unwrap();
+        assert!(rollouts.static_config().max_publishers() >= MAX_ACTORS);
+        assert!(rollouts.static_config().max_nodes() >= MAX_ACTORS + 2);
+        let goals = goal::open_service(&node, &names).unwrap();
+        assert!(goals.static_config().max_publishers() >= MAX_ACTORS);
+        let results = episode::open_service(&node, &names).unwrap();
+        assert!(results.static_config().max_publishers() >= MAX_ACTORS);
+        let querying = querying::open_service(&node, &names).unwrap();
+        assert!(querying.static_config().max_subscribers() >= MAX_ACTORS);
+        assert_eq!(querying.static_config().history_size(), 1);
+        let weights = weights::open_service(&node, &names).unwrap();
+        assert!(weights.static_config().max_subscribers() >= MAX_ACTORS);
+        let sampling = sampling::open_service(&node, &names).unwrap();
+        assert!(sampling.static_config().max_clients() >= 1);
+
+        let again = rollout::open_service(&node, &names).unwrap();
+        assert_eq!(
+            again.static_config().max_publishers(),
+            rollouts.static_config().max_publishers()
+        );
+    }
+}
