@@ -70,7 +70,7 @@ pub struct BenchArgs {
     #[arg(long, default_value = "studio-2n2h")]
     pub map: MapName,
     /// Seconds to run.
-    #[arg(long, default_value_t = 5.0, value_parser = positive_seconds)]
+    #[arg(long, default_value_t = 5.0, value_parser = positive_seconds, allow_negative_numbers = true)]
     pub seconds: f64,
     /// Print one JSON object instead of a line.
     #[arg(long)]

@@ -1,28 +1,36 @@
+use std::process::ExitCode;
+
 use clap::Parser;
 
-fn main() -> std::process::ExitCode {
+fn main() -> ExitCode {
     let cli = match actor::cli::Cli::try_parse() {
         Ok(cli) => cli,
         Err(e) if !e.use_stderr() => {
             // --help and --version
             print!("{e}");
-            return std::process::ExitCode::SUCCESS;
+            return ExitCode::SUCCESS;
         }
         Err(e) => {
+            // clap's first paragraph on one line; the usage and tips that follow are in --help.
             let text = e.to_string();
-            let first = text.lines().next().unwrap_or("invalid arguments");
+            let first: Vec<&str> = text
+                .lines()
+                .take_while(|l| !l.trim().is_empty())
+                .map(str::trim)
+                .collect();
+            let message = first.join(" ");
             eprintln!(
                 "actor: {} (see `actor --help`)",
-                first.trim_start_matches("error: ")
+                message.trim_start_matches("error: ")
             );
-            return std::process::ExitCode::from(2);
+            return ExitCode::from(2);
         }
     };
     match actor::cli::run(cli) {
-        Ok(()) => std::process::ExitCode::SUCCESS,
+        Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("actor: {e:#}");
-            std::process::ExitCode::FAILURE
+            ExitCode::FAILURE
         }
     }
 }

@@ -153,5 +153,15 @@ mod tests {
             again.static_config().max_publishers(),
             rollouts.static_config().max_publishers()
         );
+
+        drop((
+            rollouts, goals, results, querying, weights, sampling, again, node,
+        ));
+        services::remove_stale_files(&prefix).unwrap();
+        let ours = |e: &std::fs::DirEntry| e.file_name().to_string_lossy().contains(&prefix);
+        let left = std::fs::read_dir("/dev/shm")
+            .map(|d| d.flatten().filter(ours).count())
+            .unwrap_or(0);
+        assert_eq!(left, 0, "shared memory of {prefix} left behind");
     }
 }

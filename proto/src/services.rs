@@ -207,3 +207,38 @@ where
         .open_or_create()
         .map_err(|e| service_error(channel, name, e))
 }
+
+/// Removes the files iceoryx2 left for the run `prefix` in `/dev/shm` and under
+/// `/tmp/iceoryx2` (a few stay behind after the run's last node is gone, or after a kill -9).
+/// Call it only when no process of the run is alive. Returns how many entries it removed.
+pub fn remove_stale_files(prefix: &str) -> std::io::Result<usize> {
+    validate_prefix(prefix)
+        .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidInput, e))?;
+    let stem = format!("lsa_{prefix}_");
+    let mut removed = 0;
+    let mut pending = vec![
+        std::path::PathBuf::from("/dev/shm"),
+        std::path::PathBuf::from("/tmp/iceoryx2"),
+    ];
+    while let Some(dir) = pending.pop() {
+        let Ok(entries) = std::fs::read_dir(&dir) else {
+            continue;
+        };
+        for entry in entries.flatten() {
+            let path = entry.path();
+            let ours = entry.file_name().to_string_lossy().starts_with(&stem);
+            if entry.file_type()?.is_dir() {
+                if ours {
+                    std::fs::remove_dir_all(&path)?;
+                    removed += 1;
+                } else {
+                    pending.push(path);
+                }
+            } else if ours {
+                std::fs::remove_file(&path)?;
+                removed += 1;
+            }
+        }
+    }
+    Ok(removed)
+}

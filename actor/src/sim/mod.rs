@@ -23,8 +23,26 @@
 //!   each as R, G, B, depth planes; after a reset the first frame is repeated 4 times; if a
 //!   touch ends the episode mid-action, the last rendered frame fills the remaining slots.
 //!
-//! # Calibration
-//! Filled in by the calibration runs below (`actor random`).
+//! # Calibration (SPEC §3)
+//! Doom's motion, the 7-tic freeze and V1's room are kept as measured. The one constant tuned
+//! is what the paper leaves open, where Studio-2N2H's normal targets may spawn:
+//! [`map::STUDIO_2N2H_NORMAL_WALL_MARGIN`] = 100 units from the outer walls (the central
+//! 528×528 of the room); with V1's "anywhere up to the walls" a random agent reached them only
+//! 5.0–5.2 % of the time (margin 50: 6.0–6.3 %, 100: 7.3–7.7 %, 150: 9.2–9.4 %, each over
+//! 200,000 episodes). Normal targets may spawn right next to the start
+//! ([`map::NORMAL_MIN_START_DISTANCE`] = 0) as long as the boxes do not overlap, and hard
+//! targets anywhere ≥ 450 units from it. The measured rates, 1,000,000 episodes,
+//! `actor random --map studio-2n2h --episodes 1000000 --threads 2 --seed 1`:
+//!
+//! | target | kind | success rate | 95 % CI |
+//! |---|---|---|---|
+//! | Card | normal | 7.417 % | [7.315 %, 7.521 %] |
+//! | Armor | normal | 7.466 % | [7.364 %, 7.569 %] |
+//! | Skull | hard | 0.215 % | [0.197 %, 0.234 %] |
+//! | Bonus | hard | 0.228 % | [0.210 %, 0.247 %] |
+//!
+//! (seed 2: 7.520 %, 7.479 %, 0.212 %, 0.218 %). The paper's targets are 7–8 % and about
+//! 0.2 %; `tests/calibration.rs` keeps them. `deploy/calibrate.sh` prints all six maps.
 
 pub mod look;
 pub mod map;
@@ -464,3 +482,6 @@ impl Env {
         self.frames_rendered += 1;
     }
 }
+
+#[cfg(test)]
+mod tests;

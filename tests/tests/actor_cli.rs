@@ -1,0 +1,189 @@
+//! The `actor` binary as a user meets it: its commands, their output, and its errors.
+
+use serde_json::Value;
+use tests::{Scratch, run};
+
+fn stdout(out: &std::process::Output) -> String {
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+fn stderr(out: &std::process::Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+#[test]
+fn random_prints_one_json_object_with_the_promised_fields() {
+    let out = run(
+        "actor",
+        &[
+            "random",
+            "--map",
+            "studio",
+            "--episodes",
+            "2000",
+            "--seed",
+            "3",
+            "--json",
+        ],
+    );
+    assert!(out.status.success(), "{}", stderr(&out));
+    let json: Value = serde_json::from_str(stdout(&out).trim()).expect("one JSON object");
+    assert_eq!(json["map"], "studio");
+    assert_eq!(json["episodes"], 2000);
+    let targets = json["targets"].as_array().unwrap();
+    let names: Vec<&str> = targets
+        .iter()
+        .map(|t| t["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["Card", "Armor", "Skull", "Bonus"]);
+    let (mut episodes, mut successes) = (0, 0);
+    for t in targets {
+        assert_eq!(t["difficulty"], "normal");
+        let (n, k) = (
+            t["episodes"].as_u64().unwrap(),
+            t["successes"].as_u64().unwrap(),
+        );
+        let rate = t["success_rate"].as_f64().unwrap();
+        assert!((rate - k as f64 / n as f64).abs() < 1e-12);
+        let ci = t["ci95"].as_array().unwrap();
+        let (lo, hi) = (ci[0].as_f64().unwrap(), ci[1].as_f64().unwrap());
+        assert!(lo <= rate && rate <= hi && lo >= 0.0 && hi <= 1.0);
+        episodes += n;
+        successes += k;
+    }
+    assert_eq!(episodes, 2000);
+    assert!(
+        (json["overall_success_rate"].as_f64().unwrap() - successes as f64 / 2000.0).abs() < 1e-12
+    );
+    let steps = json["mean_episode_steps"].as_f64().unwrap();
+    assert!(steps > 1.0 && steps <= 25.0, "{steps}");
+}
+
+#[test]
+fn random_gives_the_same_answer_on_any_number_of_threads() {
+    let args = |threads: &'static str| {
+        [
+            "random",
+            "--map",
+            "studio-3n3h",
+            "--episodes",
+            "3000",
+            "--threads",
+            threads,
+            "--json",
+        ]
+    };
+    let one = run("actor", &args("1"));
+    let two = run("actor", &args("2"));
+    assert!(one.status.success() && two.status.success());
+    assert_eq!(stdout(&one), stdout(&two));
+}
+
+#[test]
+fn random_prints_a_table_by_default() {
+    let out = run(
+        "actor",
+        &["random", "--map", "studio-2n2h", "--episodes", "500"],
+    );
+    assert!(out.status.success());
+    let text = stdout(&out);
+    for word in [
+        "Card",
+        "Armor",
+        "Skull",
+        "Bonus",
+        "hard",
+        "95% CI",
+        "mean episode length",
+    ] {
+        assert!(text.contains(word), "{word} missing from\n{text}");
+    }
+}
+
+#[test]
+fn render_writes_the_observation_depth_and_top_down_pngs() {
+    let dir = Scratch::new("render");
+    let out = run(
+        "actor",
+        &[
+            "render",
+            "--map",
+            "maze-2n2h",
+            "--seed",
+            "4",
+            "--out",
+            dir.path().to_str().unwrap(),
+        ],
+    );
+    assert!(out.status.success(), "{}", stderr(&out));
+    for (name, width, height) in [
+        ("observation.png", 1362, 336),
+        ("depth.png", 1362, 336),
+        ("top_down.png", 640, 640),
+    ] {
+        let img = image::open(dir.path().join(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!((img.width(), img.height()), (width, height), "{name}");
+    }
+}
+
+#[test]
+fn bench_reports_rates_as_json() {
+    let out = run(
+        "actor",
+        &[
+            "bench",
+            "--map",
+            "studio-2n2h",
+            "--seconds",
+            "0.2",
+            "--json",
+        ],
+    );
+    assert!(out.status.success(), "{}", stderr(&out));
+    let json: Value = serde_json::from_str(stdout(&out).trim()).unwrap();
+    assert_eq!(json["map"], "studio-2n2h");
+    assert_eq!(json["threads"], 1);
+    let (steps, frames) = (
+        json["steps_per_sec"].as_f64().unwrap(),
+        json["frames_per_sec"].as_f64().unwrap(),
+    );
+    // Each step renders 4 frames (fewer only on the step a touch ends); resets render one.
+    assert!(
+        steps > 0.0 && frames > 3.0 * steps && frames < 5.0 * steps,
+        "{steps} {frames}"
+    );
+}
+
+/// Bad input: a one-line error that names the problem, exit code 2, nothing on stdout.
+#[test]
+fn bad_arguments_give_a_one_line_error_naming_the_problem() {
+    for (args, needle) in [
+        (vec!["random", "--map", "nowhere"], "unknown map `nowhere`"),
+        (vec!["random", "--episodes", "0"], "--episodes"),
+        (vec!["bench", "--seconds", "-1"], "--seconds"),
+        (vec!["render"], "--out"),
+        (vec!["random", "--frobnicate"], "--frobnicate"),
+        (vec!["fly"], "fly"),
+    ] {
+        let out = run("actor", &args);
+        let err = stderr(&out);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: {err}");
+        assert!(err.contains(needle), "{args:?}: {err}");
+        assert!(out.stdout.is_empty());
+    }
+}
+
+#[test]
+fn every_command_has_help() {
+    for args in [
+        vec!["--help"],
+        vec!["random", "--help"],
+        vec!["render", "--help"],
+        vec!["bench", "--help"],
+    ] {
+        let out = run("actor", &args);
+        assert!(out.status.success());
+        assert!(stdout(&out).contains("Usage"), "{args:?}");
+    }
+}
