@@ -6,25 +6,17 @@
 //! uses the same 768-unit square, and the 6- and 8-target maps a 1000×1000 room, all with the
 //! start at the centre and the V1 heading.
 //!
-//! The maze (the paper never published its layout) is two nested rings of 128-unit corridors
-//! around a 256×256 start box, on a 128-unit grid `g(k) = 48 + 128·k`:
+//! The maze (the paper never published its layout) lies on a 128-unit grid
+//! `g(k) = 48 + 128·k`, k = 0..6, inside the same 768-unit room, with the start at the centre:
+//! - a 256×256 start box `g2..g4` whose only opening is the right half of its top side
+//!   (x ∈ [g3, g4] at y = g4);
+//! - a middle ring of 128-unit corridors around it, walls on `x = g1`, `y = g5`, `x = g5` and
+//!   `y = g1`, left through two gaps at its bottom corners (x ∈ [g1, g2] on y = g1, and
+//!   y ∈ [g1, g2] on x = g5);
+//! - an outer ring between the middle ring and the room's walls, a closed loop.
 //!
-//! ```text
-//!  g6 +-----------------------------------+   outer ring: a closed loop along the room walls
-//!     |                                   |
-//!  g5 |    +-------------------------+    |   middle ring: entered from the start box's
-//!     |    |                         |    |   top-right opening, left through two gaps
-//!  g4 |    |    +----+    +          |    |   in its bottom side (x∈[g1,g2] and the right
-//!     |    |    | S       |          |    |   wall's y∈[g1,g2])
-//!  g2 |    |    +---------+          |    |
-//!     |    |                         +    |
-//!  g1 |    +    +--------------------+    |
-//!     |                                   |
-//!  g0 +-----------------------------------+
-//!     g0   g1   g2   g3   g4         g5   g6
-//! ```
-//!
-//! so the corners, where hard targets spawn (≥ 450 from the start), lie a long way round.
+//! So the corners, where hard targets spawn (≥ 450 from the start), lie a long way round.
+//! `actor render --map maze-2n2h --out DIR` draws it in `top_down.png`.
 
 use nalgebra::Point2;
 use proto::MapName;
