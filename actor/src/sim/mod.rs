@@ -121,6 +121,25 @@ impl StepResult {
     }
 }
 
+/// Where a move by `delta` along `axis` (0: x, 1: y) from `from` ends: at the nearest block
+/// face in the way, or at `from + delta`. `across` is the position on the other axis; a block
+/// is in the way only if `across` lies strictly inside its extent there (touching is free).
+fn sweep(blocks: &[Rect], axis: usize, from: f64, delta: f64, across: f64) -> f64 {
+    let other = 1 - axis;
+    let mut to = from + delta;
+    for r in blocks
+        .iter()
+        .filter(|r| across > r.min[other] && across < r.max[other])
+    {
+        if delta > 0.0 && from <= r.min[axis] && to > r.min[axis] {
+            to = r.min[axis];
+        } else if delta < 0.0 && from >= r.max[axis] && to < r.max[axis] {
+            to = r.max[axis];
+        }
+    }
+    to
+}
+
 fn splitmix64(mut x: u64) -> u64 {
     x = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
     x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
@@ -438,32 +457,13 @@ impl Env {
     /// and cancels its momentum, and the other axis slides on (Doom's wall sliding, which for
     /// axis-aligned walls keeps exactly the momentum along the wall).
     fn slide_move(&mut self) {
-        let (dx, dy) = (self.momentum.x, self.momentum.y);
         let (px, py) = (self.pos.x, self.pos.y);
-        let mut nx = px + dx;
-        for r in &self.player_blocks {
-            if py > r.min.y && py < r.max.y {
-                if dx > 0.0 && px <= r.min.x && nx > r.min.x {
-                    nx = r.min.x;
-                } else if dx < 0.0 && px >= r.max.x && nx < r.max.x {
-                    nx = r.max.x;
-                }
-            }
-        }
-        if nx != px + dx {
+        let nx = sweep(&self.player_blocks, 0, px, self.momentum.x, py);
+        if nx != px + self.momentum.x {
             self.momentum.x = 0.0;
         }
-        let mut ny = py + dy;
-        for r in &self.player_blocks {
-            if nx > r.min.x && nx < r.max.x {
-                if dy > 0.0 && py <= r.min.y && ny > r.min.y {
-                    ny = r.min.y;
-                } else if dy < 0.0 && py >= r.max.y && ny < r.max.y {
-                    ny = r.max.y;
-                }
-            }
-        }
-        if ny != py + dy {
+        let ny = sweep(&self.player_blocks, 1, py, self.momentum.y, nx);
+        if ny != py + self.momentum.y {
             self.momentum.y = 0.0;
         }
         self.pos = Point2::new(nx, ny);
