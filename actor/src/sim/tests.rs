@@ -24,6 +24,23 @@ fn arrange(env: &mut Env, positions: &[(f64, f64)], angle: u32) {
     env.render_frame(0);
 }
 
+/// Studio with the targets out of the way (behind and to the sides) and the agent facing east
+/// from the start: room to run and turn freely.
+fn open_studio_facing_east() -> Env {
+    let mut env = unfrozen(MapName::Studio, 0);
+    arrange(
+        &mut env,
+        &[
+            (100.0, 100.0),
+            (100.0, 700.0),
+            (700.0, 100.0),
+            (100.0, 420.0),
+        ],
+        EAST,
+    );
+    env
+}
+
 fn degrees(env: &Env) -> f64 {
     bam_to_degrees(env.heading())
 }
@@ -36,17 +53,7 @@ fn degrees(env: &Env) -> f64 {
 /// tic 4: v = 5.42473793029785, x → 14.2275333404541, v → 4.91616874933243
 #[test]
 fn running_forward_from_rest_follows_doom_thrust_and_friction() {
-    let mut env = unfrozen(MapName::Studio, 0);
-    arrange(
-        &mut env,
-        &[
-            (100.0, 100.0),
-            (100.0, 700.0),
-            (700.0, 100.0),
-            (100.0, 420.0),
-        ],
-        EAST,
-    );
+    let mut env = open_studio_facing_east();
     let start = env.position();
     env.step(Action::MoveForward);
     assert!(
@@ -64,17 +71,7 @@ fn running_forward_from_rest_follows_doom_thrust_and_friction() {
 /// 29.8828125 − 4 × 7.03125 = 1.7578125°. A forward step resets it: left again is slow.
 #[test]
 fn turning_from_rest_gives_the_measured_doom_angles() {
-    let mut env = unfrozen(MapName::Studio, 0);
-    arrange(
-        &mut env,
-        &[
-            (100.0, 100.0),
-            (100.0, 700.0),
-            (700.0, 100.0),
-            (100.0, 420.0),
-        ],
-        EAST,
-    );
+    let mut env = open_studio_facing_east();
     env.step(Action::TurnLeft);
     assert_eq!(degrees(&env), 7.03125);
     env.step(Action::TurnLeft);
