@@ -24,9 +24,9 @@ fn arrange(env: &mut Env, positions: &[(f64, f64)], angle: u32) {
     env.render_frame(0);
 }
 
-/// Studio with the targets out of the way (behind and to the sides) and the agent facing east
-/// from the start: room to run and turn freely.
-fn open_studio_facing_east() -> Env {
+/// Studio with the targets out of the way (behind and to the sides) and the agent at the
+/// start facing `angle`: room to run east or north-east and to turn freely.
+fn open_studio(angle: u32) -> Env {
     let mut env = unfrozen(MapName::Studio, 0);
     arrange(
         &mut env,
@@ -36,7 +36,7 @@ fn open_studio_facing_east() -> Env {
             (700.0, 100.0),
             (100.0, 420.0),
         ],
-        EAST,
+        angle,
     );
     env
 }
@@ -53,7 +53,7 @@ fn degrees(env: &Env) -> f64 {
 /// tic 4: v = 5.42473793029785, x → 14.2275333404541, v → 4.91616874933243
 #[test]
 fn running_forward_from_rest_follows_doom_thrust_and_friction() {
-    let mut env = open_studio_facing_east();
+    let mut env = open_studio(EAST);
     let start = env.position();
     env.step(Action::MoveForward);
     assert!(
@@ -71,7 +71,7 @@ fn running_forward_from_rest_follows_doom_thrust_and_friction() {
 /// 29.8828125 − 4 × 7.03125 = 1.7578125°. A forward step resets it: left again is slow.
 #[test]
 fn turning_from_rest_gives_the_measured_doom_angles() {
-    let mut env = open_studio_facing_east();
+    let mut env = open_studio(EAST);
     env.step(Action::TurnLeft);
     assert_eq!(degrees(&env), 7.03125);
     env.step(Action::TurnLeft);
@@ -190,34 +190,14 @@ fn running_out_of_time_costs_a_tenth_after_exactly_t_steps() {
 /// cancels the momentum into it; running diagonally into it slides along it.
 #[test]
 fn walls_stop_and_slide() {
-    let mut env = unfrozen(MapName::Studio, 0);
-    arrange(
-        &mut env,
-        &[
-            (100.0, 100.0),
-            (100.0, 700.0),
-            (200.0, 100.0),
-            (100.0, 420.0),
-        ],
-        EAST,
-    );
+    let mut env = open_studio(EAST);
     for _ in 0..15 {
         env.step(Action::MoveForward);
     }
     assert_eq!(env.position().x, 816.0 - PLAYER_HALF_WIDTH);
     assert_eq!(env.momentum().x, 0.0);
 
-    let mut env = unfrozen(MapName::Studio, 0);
-    arrange(
-        &mut env,
-        &[
-            (100.0, 100.0),
-            (100.0, 700.0),
-            (200.0, 100.0),
-            (100.0, 420.0),
-        ],
-        degrees_to_bam(30.0),
-    );
+    let mut env = open_studio(degrees_to_bam(30.0));
     let mut last_y = env.position().y;
     for _ in 0..12 {
         env.step(Action::MoveForward);
