@@ -321,6 +321,7 @@ impl Env {
         // Back to instruction order.
         self.items
             .sort_unstable_by_key(|item| targets.iter().position(|t| *t == item.spec));
+        self.place_sprites();
         if self.render {
             self.render_frame(0);
             let (first, rest) = self.observation.split_at_mut(FRAME_BYTES);
@@ -469,12 +470,17 @@ impl Env {
         self.pos = Point2::new(nx, ny);
     }
 
-    fn render_frame(&mut self, slot: usize) {
+    /// The renderer's view of the items, rebuilt whenever they are placed (items never move
+    /// within an episode, so frames need not rebuild it).
+    fn place_sprites(&mut self) {
         self.sprites.clear();
         self.sprites.extend(self.items.iter().map(|item| Sprite {
             pos: item.pos,
             look: item.look,
         }));
+    }
+
+    fn render_frame(&mut self, slot: usize) {
         let heading = bam_to_degrees(self.angle).to_radians();
         let frame = &mut self.observation[slot * FRAME_BYTES..(slot + 1) * FRAME_BYTES];
         self.renderer

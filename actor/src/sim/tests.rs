@@ -20,6 +20,7 @@ fn arrange(env: &mut Env, positions: &[(f64, f64)], angle: u32) {
     for (item, &(x, y)) in env.items.iter_mut().zip(positions) {
         item.pos = Point2::new(x, y);
     }
+    env.place_sprites();
     env.angle = angle;
     env.render_frame(0);
 }
