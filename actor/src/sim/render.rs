@@ -1,5 +1,6 @@
 //! The first-person raycaster: one ray per column against axis-aligned walls, billboard
-//! sprites with exact area coverage, RGB and depth written straight into a frame's planes.
+//! sprites with exact area coverage, RGB and depth drawn into a padded scratch frame and copied
+//! into the observation's planes.
 //!
 //! Camera: 90° horizontal field of view over 42 columns; vertically the 4:3 view of ViZDoom
 //! squeezed into 42 rows (as the reference pipeline resizes 160×120 to 42×42), eye 41 units
