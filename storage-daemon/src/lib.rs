@@ -1,8 +1,17 @@
-//! The storage daemon's library: the L-SA decision rules of SPEC §5 as pure functions
-//! ([`rules`]).
+//! The storage daemon's library.
 //!
 //! The daemon owns the goal storage and decides which targets' goal states feed the learner's
 //! SupCon batches (adaptive sampling) and which instruction the actors practise next (active
 //! querying). It does not own the simulator, the network or the losses.
+//!
+//! - [`rules`]: the L-SA rules of SPEC §5 and the baselines, as pure functions;
+//! - [`storage`]: the goal storage, one arena replaced oldest first;
+//! - [`state`]: the rules applied to the storage and the counts, as the daemon runs them;
+//! - [`snapshot`]: that state on disk;
+//! - [`config`]: methods, presets and the checked configuration.
 
+pub mod config;
 pub mod rules;
+pub mod snapshot;
+pub mod state;
+pub mod storage;

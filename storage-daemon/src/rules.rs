@@ -28,6 +28,16 @@ impl SuccessWindows {
         w.push_back(success);
     }
 
+    /// Episodes each window holds at most.
+    pub fn window(&self) -> usize {
+        self.window
+    }
+
+    /// The outcomes in `target`'s window, oldest first (what a snapshot keeps).
+    pub fn history(&self, target: usize) -> impl Iterator<Item = bool> + '_ {
+        self.outcomes[target].iter().copied()
+    }
+
     /// The current rate of every instruction; 0 for one with no episode yet.
     pub fn rates(&self) -> Vec<f64> {
         self.outcomes
