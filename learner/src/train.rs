@@ -1,0 +1,261 @@
+//! One optimizer step: the A3C loss of one or more episodes plus η·SupCon on a batch of goal
+//! states, back-propagated, clipped to a global norm, and applied with AMSGrad.
+
+use candle_core::{Result, Tensor};
+
+use crate::loss::{ENTROPY_BETA, GAMMA, SUPCON_ETA, SUPCON_TEMPERATURE, a3c_loss, supcon_loss};
+use crate::model::{LstmState, Policy};
+use crate::optim::{AmsGrad, AmsGradConfig, MAX_GRAD_NORM, clip_coefficient, grad_norm};
+
+/// One episode as the learner trains on it.
+#[derive(Debug, Clone, Copy)]
+pub struct Episode<'a> {
+    /// The stacks the policy acted on, `[T, 16, 42, 42]` `u8`.
+    pub stacks: &'a Tensor,
+    /// The instruction index.
+    pub instruction: u32,
+    /// The action taken at each step (T).
+    pub actions: &'a [u8],
+    /// The reward after each step (T).
+    pub rewards: &'a [f32],
+}
+
+/// A SupCon batch of goal states and their instructions.
+#[derive(Debug, Clone, Copy)]
+pub struct SupconBatch<'a> {
+    /// Goal-state stacks, `[B, 16, 42, 42]` `u8`.
+    pub stacks: &'a Tensor,
+    /// The instruction each was reached under (B).
+    pub labels: &'a [u32],
+}
+
+/// The losses and gradient norm of one optimizer step (summed over its episodes).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct UpdateStats {
+    /// `L_RL + η·L_S`.
+    pub total: f64,
+    /// The A3C policy term.
+    pub policy: f64,
+    /// The A3C value term.
+    pub value: f64,
+    /// The summed policy entropy.
+    pub entropy: f64,
+    /// `L_S`, when a SupCon batch was given.
+    pub supcon: Option<f64>,
+    /// The global gradient norm before clipping.
+    pub grad_norm: f64,
+}
+
+/// The network and its optimiser.
+#[derive(Debug, Clone)]
+pub struct Trainer {
+    /// The network being trained.
+    pub policy: Policy,
+    /// Its optimiser, one state per parameter in [`Policy::params`] order.
+    pub optimizer: AmsGrad,
+}
+
+fn scalar(t: &Tensor) -> Result<f64> {
+    Ok(f64::from(t.to_scalar::<f32>()?))
+}
+
+impl Trainer {
+    /// A trainer with a fresh optimiser.
+    pub fn new(policy: Policy, config: AmsGradConfig) -> Trainer {
+        let sizes: Vec<usize> = policy
+            .params()
+            .iter()
+            .map(|(_, t)| t.elem_count())
+            .collect();
+        Trainer {
+            policy,
+            optimizer: AmsGrad::new(sizes, config),
+        }
+    }
+
+    /// The total loss (as a graph to back-propagate) and its parts, without a step.
+    pub fn loss(
+        &self,
+        episodes: &[Episode],
+        supcon: Option<&SupconBatch>,
+    ) -> Result<(Tensor, UpdateStats)> {
+        let mut stats = UpdateStats::default();
+        let mut total: Option<Tensor> = None;
+        let mut add = |t: Tensor| -> Result<()> {
+            total = Some(match total.take() {
+                Some(sum) => (sum + t)?,
+                None => t,
+            });
+            Ok(())
+        };
+        for episode in episodes {
+            let device = episode.stacks.device();
+            let start = LstmState::zeros(1, self.policy.config(), device)?;
+            let out = self
+                .policy
+                .episode(episode.stacks, episode.instruction, &start)?;
+            let loss = a3c_loss(
+                &out.logits,
+                &out.values,
+                episode.actions,
+                episode.rewards,
+                GAMMA,
+                ENTROPY_BETA,
+            )?;
+            stats.policy += scalar(&loss.policy)?;
+            stats.value += scalar(&loss.value)?;
+            stats.entropy += scalar(&loss.entropy)?;
+            add(loss.total)?;
+        }
+        if let Some(batch) = supcon {
+            let features = self.policy.features(batch.stacks)?;
+            let loss = supcon_loss(&features, batch.labels, SUPCON_TEMPERATURE)?;
+            stats.supcon = Some(scalar(&loss)?);
+            add((loss * SUPCON_ETA)?)?;
+        }
+        let Some(total) = total else {
+            candle_core::bail!("an update needs at least one episode or a SupCon batch");
+        };
+        stats.total = scalar(&total)?;
+        Ok((total, stats))
+    }
+
+    /// The gradient of the total loss for every parameter, in [`Policy::params`] order.
+    pub fn gradients(
+        &self,
+        episodes: &[Episode],
+        supcon: Option<&SupconBatch>,
+    ) -> Result<(Vec<Option<Tensor>>, UpdateStats)> {
+        let (total, stats) = self.loss(episodes, supcon)?;
+        let store = total.backward()?;
+        let grads = self
+            .policy
+            .params()
+            .iter()
+            .map(|(_, t)| store.get(t).cloned())
+            .collect();
+        Ok((grads, stats))
+    }
+
+    /// One optimizer step on `episodes` and, if given, a SupCon batch; gradients are clipped
+    /// to a global norm of [`MAX_GRAD_NORM`].
+    pub fn update(
+        &mut self,
+        episodes: &[Episode],
+        supcon: Option<&SupconBatch>,
+    ) -> Result<UpdateStats> {
+        let (grads, mut stats) = self.gradients(episodes, supcon)?;
+        stats.grad_norm = grad_norm(&grads)?;
+        let params: Vec<Tensor> = self
+            .policy
+            .params()
+            .iter()
+            .map(|(_, t)| t.clone())
+            .collect();
+        let scale = clip_coefficient(stats.grad_norm, MAX_GRAD_NORM);
+        self.optimizer.step(&params, &grads, scale)?;
+        Ok(stats)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::testing::{policy, random_stacks};
+
+    /// A fixed tiny batch: one 5-step episode and 8 goal states of 2 labels.
+    struct Batch {
+        stacks: Tensor,
+        goals: Tensor,
+        actions: Vec<u8>,
+        rewards: Vec<f32>,
+        labels: Vec<u32>,
+    }
+
+    impl Batch {
+        fn new() -> Batch {
+            Batch {
+                stacks: random_stacks(5, 21),
+                goals: random_stacks(8, 22),
+                actions: vec![2, 0, 2, 1, 2],
+                rewards: vec![-0.01, -0.01, -0.01, -0.01, 10.0],
+                labels: vec![0, 1, 0, 1, 0, 1, 0, 1],
+            }
+        }
+
+        fn episode(&self) -> Episode<'_> {
+            Episode {
+                stacks: &self.stacks,
+                instruction: 1,
+                actions: &self.actions,
+                rewards: &self.rewards,
+            }
+        }
+
+        fn supcon(&self) -> SupconBatch<'_> {
+            SupconBatch {
+                stacks: &self.goals,
+                labels: &self.labels,
+            }
+        }
+    }
+
+    #[test]
+    fn every_trainable_parameter_gets_a_nonzero_gradient() {
+        let trainer = Trainer::new(policy(4), AmsGradConfig::default());
+        let batch = Batch::new();
+        let (grads, stats) = trainer
+            .gradients(&[batch.episode()], Some(&batch.supcon()))
+            .unwrap();
+        assert!(stats.supcon.is_some());
+        for ((name, _), grad) in trainer.policy.params().iter().zip(&grads) {
+            let grad = grad
+                .as_ref()
+                .unwrap_or_else(|| panic!("{name} has no gradient"));
+            let abs_sum = grad
+                .abs()
+                .unwrap()
+                .sum_all()
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap();
+            assert!(
+                abs_sum > 0.0 && abs_sum.is_finite(),
+                "{name}: |grad| sums to {abs_sum}"
+            );
+        }
+    }
+
+    #[test]
+    fn a_few_hundred_steps_on_a_fixed_batch_drive_the_loss_down() {
+        let config = AmsGradConfig {
+            lr: 1e-3,
+            ..AmsGradConfig::default()
+        };
+        let mut trainer = Trainer::new(policy(5), config);
+        let batch = Batch::new();
+        let first = trainer
+            .update(&[batch.episode()], Some(&batch.supcon()))
+            .unwrap();
+        let mut last = first;
+        for _ in 0..200 {
+            last = trainer
+                .update(&[batch.episode()], Some(&batch.supcon()))
+                .unwrap();
+        }
+        assert!(last.total < 0.1 * first.total, "{first:?} → {last:?}");
+        assert!(last.value < 0.1 * first.value, "{first:?} → {last:?}");
+        // With 3 positives per anchor SupCon cannot go below ln 3 (all three at the top
+        // similarity); the batch gets there.
+        let supcon = last.supcon.unwrap();
+        assert!(first.supcon.unwrap() > 1.5, "{first:?}");
+        assert!(supcon < 3f64.ln() + 0.05, "{first:?} → {last:?}");
+        assert_eq!(trainer.optimizer.steps(), 201);
+    }
+
+    #[test]
+    fn an_update_without_data_is_an_error() {
+        let trainer = Trainer::new(policy(6), AmsGradConfig::default());
+        assert!(trainer.loss(&[], None).is_err());
+    }
+}
