@@ -8,9 +8,15 @@
 //! - [`storage`]: the goal storage, one arena replaced oldest first;
 //! - [`state`]: the rules applied to the storage and the counts, as the daemon runs them;
 //! - [`snapshot`]: that state on disk;
-//! - [`config`]: methods, presets and the checked configuration.
+//! - [`config`]: methods, presets and the checked configuration;
+//! - [`daemon`]: the process over iceoryx2; [`client`]: how others ask it for batches;
+//! - [`inspect`] and [`bench`]: the commands of the same names.
 
+pub mod bench;
+pub mod client;
 pub mod config;
+pub mod daemon;
+pub mod inspect;
 pub mod rules;
 pub mod snapshot;
 pub mod state;

@@ -2,12 +2,13 @@
 //! the project's binaries, and scratch directories that clean up after themselves.
 //!
 //! Cargo gives an integration test the path of its own package's binaries only, so the
-//! binaries of `actor` (and later the daemon and learner) are built here with the same profile
+//! binaries of the packages in `PACKAGES` are built here with the same profile
 //! the tests run under, then taken from the workspace's target directory.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::{Child, Command, ExitStatus, Output, Stdio};
 use std::sync::OnceLock;
+use std::time::{Duration, Instant};
 
 fn target_dir() -> PathBuf {
     // tests/<profile>/deps/<test binary>: the binaries sit in <profile>.
@@ -18,13 +19,19 @@ fn target_dir() -> PathBuf {
         .to_path_buf()
 }
 
+/// The packages whose binaries the tests start.
+const PACKAGES: [&str; 2] = ["actor", "storage-daemon"];
+
 fn build_once() {
     static BUILT: OnceLock<()> = OnceLock::new();
     BUILT.get_or_init(|| {
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_string());
         let release = target_dir().file_name().is_some_and(|n| n == "release");
         let mut cmd = Command::new(cargo);
-        cmd.args(["build", "--quiet", "-p", "actor", "--bins"]);
+        cmd.args(["build", "--quiet", "--bins"]);
+        for package in PACKAGES {
+            cmd.args(["-p", package]);
+        }
         if release {
             cmd.arg("--release");
         }
@@ -50,6 +57,89 @@ pub fn run(name: &str, args: &[&str]) -> Output {
         .args(args)
         .output()
         .expect("start the binary")
+}
+
+/// A project binary started by a test, its stdout and stderr going to `log`; killed (SIGKILL)
+/// and reaped when dropped, so a failing test leaves no process behind.
+pub struct Process {
+    child: Option<Child>,
+    log: PathBuf,
+}
+
+impl Process {
+    /// Starts `name` with `args`, logging to `log`.
+    pub fn start(name: &str, args: &[&str], log: &Path) -> Process {
+        let out = std::fs::File::create(log).expect("create the log");
+        let err = out.try_clone().expect("clone the log");
+        let child = Command::new(binary(name))
+            .args(args)
+            .stdout(Stdio::from(out))
+            .stderr(Stdio::from(err))
+            .spawn()
+            .expect("start the binary");
+        Process {
+            child: Some(child),
+            log: log.to_path_buf(),
+        }
+    }
+
+    /// Its process id.
+    pub fn pid(&self) -> u32 {
+        self.child.as_ref().expect("running").id()
+    }
+
+    /// What it has logged so far.
+    pub fn log(&self) -> String {
+        std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+
+    /// Sends `signal` and waits for the exit; returns the exit status.
+    pub fn signal_and_wait(mut self, signal: i32) -> ExitStatus {
+        let mut child = self.child.take().expect("running");
+        // SAFETY: kill(2) on a child this process started and has not reaped yet.
+        unsafe { libc::kill(child.id() as i32, signal) };
+        child.wait().expect("wait for the child")
+    }
+
+    /// Waits up to `timeout` for it to exit by itself.
+    pub fn wait_timeout(&mut self, timeout: Duration) -> Option<ExitStatus> {
+        let deadline = Instant::now() + timeout;
+        let child = self.child.as_mut().expect("running");
+        while Instant::now() < deadline {
+            if let Some(status) = child.try_wait().expect("poll the child") {
+                self.child = None;
+                return Some(status);
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        None
+    }
+}
+
+impl Drop for Process {
+    fn drop(&mut self) {
+        if let Some(child) = &mut self.child {
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+    }
+}
+
+/// Polls `check` every 5 ms until it gives a value or `timeout` passes; panics with `what`.
+pub fn wait_for<T>(what: &str, timeout: Duration, mut check: impl FnMut() -> Option<T>) -> T {
+    let deadline = Instant::now() + timeout;
+    loop {
+        if let Some(v) = check() {
+            return v;
+        }
+        assert!(Instant::now() < deadline, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+/// A run prefix unique to this test process and `tag`.
+pub fn unique_prefix(tag: &str) -> String {
+    format!("t{}-{tag}", std::process::id())
 }
 
 /// A scratch directory, removed when dropped.

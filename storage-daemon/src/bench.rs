@@ -1,0 +1,226 @@
+//! `storage-daemon bench`: the daemon as a child process, fed and asked from this one.
+//!
+//! It measures what the learner and the actors feel: the rate at which goal states are taken
+//! in, the round trip of a SupCon batch request with the storage full, the daemon's resident
+//! memory, and how long SIGTERM takes with its final snapshot.
+
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use iceoryx2::prelude::*;
+use proto::goal::GoalState;
+use proto::{PROTOCOL_VERSION, STACK_BYTES, ServiceNames, run_config};
+use serde_json::json;
+
+use crate::client::DaemonClient;
+
+/// Options of the benchmark.
+#[derive(Args)]
+pub struct BenchArgs {
+    /// Goal states to store (the storage's capacity, so it ends full).
+    #[arg(long, default_value_t = 100_000)]
+    capacity: usize,
+    /// SupCon batch requests to time.
+    #[arg(long, default_value_t = 500)]
+    requests: usize,
+    /// Stacks per batch.
+    #[arg(long, default_value_t = 80)]
+    batch: usize,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Stops and reaps the daemon if the benchmark fails half way.
+struct Daemon(Option<Child>);
+
+impl Drop for Daemon {
+    fn drop(&mut self) {
+        if let Some(child) = &mut self.0 {
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+    }
+}
+
+fn resident_mb(pid: u32) -> Result<f64> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status"))?;
+    let kb: f64 = status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))
+        .and_then(|v| v.split_whitespace().next())
+        .and_then(|v| v.parse().ok())
+        .context("no VmRSS in /proc status")?;
+    Ok(kb / 1024.0)
+}
+
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    sorted[((sorted.len() - 1) as f64 * p).round() as usize]
+}
+
+/// Runs the benchmark and prints its table.
+pub fn run(args: BenchArgs) -> Result<()> {
+    if args.capacity < 80 || args.requests == 0 {
+        bail!("the benchmark needs a capacity of at least 80 and at least one request");
+    }
+    let prefix = format!("bench-{}", std::process::id());
+    let dir = std::env::temp_dir().join(format!("lsa-daemon-bench-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir)?;
+    let result = measure(&args, &prefix, &dir);
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = proto::services::remove_stale_files(&prefix);
+    result
+}
+
+fn measure(args: &BenchArgs, prefix: &str, dir: &std::path::Path) -> Result<()> {
+    let log = std::fs::File::create(dir.join("daemon.log"))?;
+    let child = Command::new(std::env::current_exe()?)
+        .args(["run", "--prefix", prefix, "--run-dir"])
+        .arg(dir.join("run"))
+        .args(["--capacity", &args.capacity.to_string()])
+        .args(["--warmup", &args.capacity.min(1_000).to_string()])
+        .args(["--snapshot-secs", "1e9", "--report-secs", "1e9"])
+        .stdout(Stdio::from(log))
+        .spawn()
+        .context("cannot start the daemon")?;
+    let pid = child.id();
+    let mut daemon = Daemon(Some(child));
+
+    let names = ServiceNames::new(prefix)?;
+    let node = NodeBuilder::new()
+        .config(&run_config(prefix)?)
+        .create::<ipc::Service>()
+        .map_err(|e| anyhow::anyhow!("node: {e:?}"))?;
+    let querying = proto::querying::open_service(&node, &names)?
+        .subscriber_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("querying subscriber: {e:?}"))?;
+    let stored = |deadline: Instant| -> Result<u64> {
+        let mut last = None;
+        while last.is_none() {
+            if Instant::now() > deadline {
+                bail!(
+                    "the daemon published nothing (see {})",
+                    dir.join("daemon.log").display()
+                );
+            }
+            while let Some(s) = querying.receive().map_err(|e| anyhow::anyhow!("{e:?}"))? {
+                last = Some(s.goal_states);
+            }
+            if last.is_none() {
+                std::thread::sleep(Duration::from_millis(2));
+            }
+        }
+        Ok(last.unwrap_or_default())
+    };
+    stored(Instant::now() + Duration::from_secs(30))?;
+
+    // Ingest: goal states as actors send them, into shared memory, as fast as they go.
+    let goals = proto::goal::open_service(&node, &names)?
+        .publisher_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("goal publisher: {e:?}"))?;
+    let started = Instant::now();
+    for i in 0..args.capacity {
+        let sample = goals
+            .loan_uninit()
+            .map_err(|e| anyhow::anyhow!("loan: {e:?}"))?;
+        let sample = sample.write_payload(GoalState {
+            version: PROTOCOL_VERSION,
+            actor_id: 0,
+            episode_id: i as u64,
+            label: (i % 4) as u32,
+            reserved: 0,
+            observation: [(i % 251) as u8; STACK_BYTES],
+        });
+        sample.send().map_err(|e| anyhow::anyhow!("send: {e:?}"))?;
+    }
+    while stored(Instant::now() + Duration::from_secs(30))? < args.capacity as u64 {
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let ingest = started.elapsed().as_secs_f64();
+
+    // Round trips with the storage full.
+    let mut client = DaemonClient::open(prefix).map_err(anyhow::Error::msg)?;
+    let mut times = Vec::with_capacity(args.requests);
+    for i in 0..args.requests {
+        let t = Instant::now();
+        let batch = client
+            .request(args.batch, i as u64, Duration::from_secs(10))
+            .map_err(anyhow::Error::msg)?
+            .context("the daemon did not answer")?;
+        if batch.count as usize != args.batch {
+            bail!("asked for {} stacks, got {}", args.batch, batch.count);
+        }
+        times.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    let mean = times.iter().sum::<f64>() / times.len() as f64;
+    times.sort_by(f64::total_cmp);
+    let rss = resident_mb(pid)?;
+
+    // SIGTERM → exit, including the final snapshot.
+    let started = Instant::now();
+    // SAFETY: kill(2) on the child this function started and has not reaped.
+    unsafe { libc::kill(pid as i32, libc::SIGTERM) };
+    let mut child = daemon.0.take().expect("the daemon is ours");
+    let status = child.wait()?;
+    let stop = started.elapsed().as_secs_f64();
+    if !status.success() {
+        bail!("the daemon exited with {status} on SIGTERM");
+    }
+    let snapshot_mb =
+        std::fs::metadata(PathBuf::from(dir).join("run/storage.snapshot"))?.len() as f64 / 1e6;
+
+    let stack_mb = (args.capacity * STACK_BYTES) as f64 / 1e6;
+    let rows = json!({
+        "capacity": args.capacity,
+        "ingest_goal_states_per_s": args.capacity as f64 / ingest,
+        "ingest_mb_per_s": stack_mb / ingest,
+        "batch": args.batch,
+        "round_trip_ms": {"p50": percentile(&times, 0.5), "p99": percentile(&times, 0.99),
+                          "max": percentile(&times, 1.0), "mean": mean},
+        "daemon_resident_mb": rss,
+        "stacks_mb": stack_mb,
+        "sigterm_to_exit_s": stop,
+        "snapshot_mb": snapshot_mb,
+    });
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&rows)?);
+        return Ok(());
+    }
+    println!(
+        "storage-daemon bench: capacity {}, {} requests of {} stacks",
+        args.capacity, args.requests, args.batch
+    );
+    println!("{:<44} {:>12}", "measure", "value");
+    println!(
+        "{:<44} {:>12.0}",
+        "goal-state ingest (goal states/s)",
+        args.capacity as f64 / ingest
+    );
+    println!(
+        "{:<44} {:>12.0}",
+        "goal-state ingest (MB/s)",
+        stack_mb / ingest
+    );
+    for (name, p) in [("p50", 0.5), ("p99", 0.99), ("max", 1.0)] {
+        println!(
+            "{:<44} {:>12.3}",
+            format!("batch round trip, storage full, {name} (ms)"),
+            percentile(&times, p)
+        );
+    }
+    println!("{:<44} {:>12.3}", "batch round trip, mean (ms)", mean);
+    println!("{:<44} {:>12.0}", "daemon resident memory (MB)", rss);
+    println!("{:<44} {:>12.0}", "of which stacks (MB)", stack_mb);
+    println!(
+        "{:<44} {:>12.2}",
+        "SIGTERM to exit, final snapshot (s)", stop
+    );
+    println!("{:<44} {:>12.0}", "snapshot size (MB)", snapshot_mb);
+    Ok(())
+}

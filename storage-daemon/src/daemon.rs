@@ -1,0 +1,407 @@
+//! The daemon process: the state of [`crate::state`] behind the run's iceoryx2 channels.
+//!
+//! One thread, one loop: take every waiting request for a SupCon batch first (the learner waits
+//! for them), then the goal states and episode results the actors sent (a bounded number per
+//! pass, so a burst cannot delay a request by more than a few milliseconds), then, when due,
+//! publish the querying distribution (every 20 ms), a report (`storage.csv` and a log line) and
+//! a snapshot. SIGINT or SIGTERM ends the loop; the final snapshot is written before exit.
+
+use std::fs::{File, OpenOptions};
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use anyhow::{Context, Result, bail};
+use iceoryx2::prelude::*;
+use proto::goal::GoalState;
+use proto::querying::QueryingDistribution;
+use proto::rollout::Outcome;
+use proto::sampling::MAX_SUPCON_BATCH;
+use proto::{MAX_TARGETS, PROTOCOL_VERSION, STACK_BYTES, ServiceNames, Versioned, run_config};
+use tracing::{info, warn};
+
+use crate::config::DaemonConfig;
+use crate::snapshot;
+use crate::state::State;
+use crate::storage::Entry;
+
+/// The daemon's configuration file in the run directory.
+pub const CONFIG_FILE: &str = "storage-daemon.json";
+/// Its metrics file.
+pub const CSV_FILE: &str = "storage.csv";
+const CSV_HEADER: &str = "unix_time,learner_updates,goal_states,target,name,stored,storage_share,\
+                          sampling_ratio,querying_ratio,richness,success_rate,focused";
+
+const PUBLISH_EVERY: Duration = Duration::from_millis(20);
+const CYCLE: Duration = Duration::from_micros(500);
+/// Goal states and results taken per pass before requests are looked at again.
+const INGEST_PER_PASS: usize = 64;
+
+/// Where and how the daemon runs.
+pub struct Options {
+    /// The run directory (created if missing).
+    pub run_dir: PathBuf,
+    /// The run's iceoryx2 prefix.
+    pub prefix: String,
+    /// The checked configuration.
+    pub config: DaemonConfig,
+}
+
+/// Logs the first refusal of a kind at once, then at most one line per 10 s with the count.
+struct Throttled {
+    what: &'static str,
+    last: Option<Instant>,
+    suppressed: u64,
+}
+
+impl Throttled {
+    fn new(what: &'static str) -> Throttled {
+        Throttled {
+            what,
+            last: None,
+            suppressed: 0,
+        }
+    }
+
+    fn warn(&mut self, why: &str) {
+        let due = self
+            .last
+            .is_none_or(|t| t.elapsed() >= Duration::from_secs(10));
+        if due {
+            let more = if self.suppressed > 0 {
+                format!(" ({} more since the last warning)", self.suppressed)
+            } else {
+                String::new()
+            };
+            warn!("refused a {}: {why}{more}", self.what);
+            self.last = Some(Instant::now());
+            self.suppressed = 0;
+        } else {
+            self.suppressed += 1;
+        }
+    }
+}
+
+/// Restores the state from the run directory's snapshot, or starts empty when there is none.
+pub fn open_state(run_dir: &Path, config: &DaemonConfig) -> Result<State> {
+    if snapshot::exists(run_dir) {
+        let started = Instant::now();
+        let state = snapshot::read(run_dir, config)?;
+        info!(
+            "restored {} goal states, {} learner updates from {} in {:.1} s",
+            state.storage().len(),
+            state.learner_updates(),
+            run_dir.join(snapshot::FILE_NAME).display(),
+            started.elapsed().as_secs_f64()
+        );
+        Ok(state)
+    } else {
+        Ok(State::new(config.clone()))
+    }
+}
+
+/// Runs the daemon until SIGINT or SIGTERM.
+pub fn run(options: Options) -> Result<()> {
+    let Options {
+        run_dir,
+        prefix,
+        config,
+    } = options;
+    std::fs::create_dir_all(&run_dir)
+        .with_context(|| format!("cannot create the run directory {}", run_dir.display()))?;
+    let removed = snapshot::remove_stale_temporaries(&run_dir)?;
+    if removed > 0 {
+        info!("removed {removed} half-written snapshot file(s) of an earlier daemon");
+    }
+    let mut state = open_state(&run_dir, &config)?;
+    let json = serde_json::to_string_pretty(&config)?;
+    std::fs::write(run_dir.join(CONFIG_FILE), json + "\n")?;
+    let mut csv = open_csv(&run_dir.join(CSV_FILE))?;
+
+    let names = ServiceNames::new(&prefix)?;
+    let node = NodeBuilder::new()
+        .config(&run_config(&prefix)?)
+        .create::<ipc::Service>()
+        .map_err(|e| anyhow::anyhow!("cannot create the daemon's iceoryx2 node: {e:?}"))?;
+    let goals = proto::goal::open_service(&node, &names)?
+        .subscriber_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("cannot subscribe to goal states: {e:?}"))?;
+    let results = proto::episode::open_service(&node, &names)?
+        .subscriber_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("cannot subscribe to episode results: {e:?}"))?;
+    let querying = proto::querying::open_service(&node, &names)?
+        .publisher_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("cannot publish the querying distribution: {e:?}"))?;
+    let server = proto::sampling::open_service(&node, &names)?
+        .server_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("cannot serve SupCon batches: {e:?}"))?;
+    info!(
+        "serving run {prefix}: map {}, method {} (sampling {}, querying {}), capacity {}, \
+         warm-up {} goal states, {}",
+        config.map,
+        config.method,
+        config.sampling,
+        config.querying,
+        config.capacity,
+        config.warmup,
+        run_dir.display()
+    );
+
+    let mut refused_goals = Throttled::new("goal state");
+    let mut refused_results = Throttled::new("episode result");
+    let mut refused_requests = Throttled::new("sampling request");
+    let mut revision = 0u64;
+    let mut last_publish: Option<Instant> = None;
+    let mut last_report = Instant::now();
+    let mut last_snapshot = Instant::now();
+    let mut changed = false;
+    let mut was_warming = state.warming_up();
+    let mut served = 0u64;
+    let mut served_since = 0u64;
+
+    let stop = loop {
+        if let Err(signal) = node.wait(CYCLE) {
+            break signal;
+        }
+        // Requests first: the learner is waiting for them.
+        while let Some(request) = server
+            .receive()
+            .map_err(|e| anyhow::anyhow!("cannot receive a sampling request: {e:?}"))?
+        {
+            let ask = *request.payload();
+            if let Err(e) = ask.check_version() {
+                refused_requests.warn(&e.to_string());
+                continue;
+            }
+            if ask.batch_size as usize > MAX_SUPCON_BATCH {
+                refused_requests.warn(&format!(
+                    "a batch of {} stacks (at most {MAX_SUPCON_BATCH})",
+                    ask.batch_size
+                ));
+                continue;
+            }
+            state.observe_updates(ask.learner_updates);
+            let focus = state.focus().map_or(-1, |f| f as i32);
+            let slots = state.draw_batch(ask.batch_size as usize).to_vec();
+            let mut response = request
+                .loan_uninit()
+                .map_err(|e| anyhow::anyhow!("cannot loan a SupCon response: {e:?}"))?;
+            let out = response.payload_mut().as_mut_ptr();
+            // SAFETY: `out` points to one `SamplingResponse` of loaned shared memory. Every
+            // field is written below through raw pointers (no reference to uninitialised
+            // memory is made): the header fields, all labels, the used stacks from the storage
+            // and zeros after them, so the value is fully initialised before `assume_init`.
+            let response = unsafe {
+                use std::ptr::{addr_of_mut, copy_nonoverlapping, write_bytes};
+                addr_of_mut!((*out).version).write(PROTOCOL_VERSION);
+                addr_of_mut!((*out).count).write(slots.len() as u32);
+                addr_of_mut!((*out).request_id).write(ask.request_id);
+                addr_of_mut!((*out).focused_target).write(focus);
+                addr_of_mut!((*out).reserved).write(0);
+                let mut labels = [0u32; MAX_SUPCON_BATCH];
+                for (l, &slot) in labels.iter_mut().zip(&slots) {
+                    *l = state.storage().entry(slot as usize).label;
+                }
+                addr_of_mut!((*out).labels).write(labels);
+                let stacks = addr_of_mut!((*out).observations) as *mut u8;
+                for (i, &slot) in slots.iter().enumerate() {
+                    let stack = state.storage().stack(slot as usize);
+                    copy_nonoverlapping(stack.as_ptr(), stacks.add(i * STACK_BYTES), STACK_BYTES);
+                }
+                let used = slots.len() * STACK_BYTES;
+                write_bytes(stacks.add(used), 0, MAX_SUPCON_BATCH * STACK_BYTES - used);
+                response.assume_init()
+            };
+            response
+                .send()
+                .map_err(|e| anyhow::anyhow!("cannot send a SupCon batch: {e:?}"))?;
+            served += 1;
+            served_since += 1;
+            changed = true;
+        }
+
+        for _ in 0..INGEST_PER_PASS {
+            let Some(sample) = goals
+                .receive()
+                .map_err(|e| anyhow::anyhow!("cannot receive a goal state: {e:?}"))?
+            else {
+                break;
+            };
+            let goal: &GoalState = sample.payload();
+            if let Err(e) = goal.check_version() {
+                refused_goals.warn(&e.to_string());
+                continue;
+            }
+            let entry = Entry {
+                label: goal.label,
+                actor_id: goal.actor_id,
+                episode_id: goal.episode_id,
+                arrival_update: 0,
+            };
+            match state.add_goal(entry, &goal.observation) {
+                Ok(()) => changed = true,
+                Err(why) => refused_goals.warn(&why),
+            }
+        }
+        for _ in 0..INGEST_PER_PASS {
+            let Some(sample) = results
+                .receive()
+                .map_err(|e| anyhow::anyhow!("cannot receive an episode result: {e:?}"))?
+            else {
+                break;
+            };
+            let result = *sample.payload();
+            if let Err(e) = result.check_version() {
+                refused_results.warn(&e.to_string());
+                continue;
+            }
+            let success = Outcome::from_code(result.outcome) == Some(Outcome::Success);
+            match state.record_episode(result.instruction, success, result.behaviour_version) {
+                Ok(()) => changed = true,
+                Err(why) => refused_results.warn(&why),
+            }
+        }
+
+        if was_warming && !state.warming_up() {
+            info!(
+                "warm-up done: {} goal states stored, learning can start",
+                state.storage().len()
+            );
+            was_warming = false;
+        }
+        if last_publish.is_none_or(|t| t.elapsed() >= PUBLISH_EVERY) {
+            revision += 1;
+            querying
+                .send_copy(distribution(&state, revision))
+                .map_err(|e| anyhow::anyhow!("cannot publish the querying distribution: {e:?}"))?;
+            last_publish = Some(Instant::now());
+        }
+        if last_report.elapsed().as_secs_f64() >= config.report_secs {
+            let seconds = last_report.elapsed().as_secs_f64();
+            report(&state, &mut csv, served_since as f64 / seconds)?;
+            served_since = 0;
+            last_report = Instant::now();
+        }
+        if changed && last_snapshot.elapsed().as_secs_f64() >= config.snapshot_secs {
+            write_snapshot(&state, &run_dir)?;
+            changed = false;
+            last_snapshot = Instant::now();
+        }
+    };
+
+    info!("{signal:?}: writing the final snapshot", signal = stop);
+    report(&state, &mut csv, 0.0)?;
+    write_snapshot(&state, &run_dir)?;
+    info!("stopped after serving {served} SupCon batches");
+    Ok(())
+}
+
+fn write_snapshot(state: &State, run_dir: &Path) -> Result<()> {
+    let started = Instant::now();
+    let bytes = snapshot::write(state, run_dir)?;
+    info!(
+        "snapshot: {} goal states, {:.1} MB in {:.2} s",
+        state.storage().len(),
+        bytes as f64 / 1e6,
+        started.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
+/// The querying distribution as published.
+fn distribution(state: &State, revision: u64) -> QueryingDistribution {
+    let mut probabilities = [0.0; MAX_TARGETS];
+    for (p, a) in probabilities.iter_mut().zip(state.querying()) {
+        *p = a;
+    }
+    QueryingDistribution {
+        version: PROTOCOL_VERSION,
+        n_targets: state.config().targets() as u32,
+        goal_states: state.storage().len() as u64,
+        warmup_goal_states: state.config().warmup as u64,
+        learner_updates: state.learner_updates(),
+        revision,
+        probabilities,
+        warming_up: u8::from(state.warming_up()),
+        reserved: [0; 7],
+    }
+}
+
+fn open_csv(path: &Path) -> Result<BufWriter<File>> {
+    let fresh = !path.exists() || std::fs::metadata(path)?.len() == 0;
+    if !fresh {
+        let text = std::fs::read_to_string(path)?;
+        let header = text.lines().next().unwrap_or_default();
+        if header != CSV_HEADER {
+            bail!(
+                "{} has another header than this daemon writes; move it away to start a new one",
+                path.display()
+            );
+        }
+    }
+    let file = OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)
+        .with_context(|| format!("cannot open {}", path.display()))?;
+    let mut csv = BufWriter::new(file);
+    if fresh {
+        writeln!(csv, "{CSV_HEADER}")?;
+    }
+    Ok(csv)
+}
+
+fn report(state: &State, csv: &mut BufWriter<File>, batches_per_second: f64) -> Result<()> {
+    let now = SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .unwrap_or_default()
+        .as_secs_f64();
+    let targets = state.config().map.targets();
+    let focus = state.focus().map_or("none", |f| targets[f].class.name());
+    let rows = state.report();
+    for row in &rows {
+        writeln!(
+            csv,
+            "{now:.3},{},{},{},{},{},{:.6},{:.6},{:.6},{:.4},{:.4},{focus}",
+            state.learner_updates(),
+            state.storage().len(),
+            row.target,
+            targets[row.target].class.name(),
+            row.stored,
+            row.storage_share,
+            row.sampling_ratio,
+            row.querying_ratio,
+            row.richness,
+            row.success_rate,
+        )?;
+    }
+    csv.flush()?;
+    let per_target = rows
+        .iter()
+        .map(|r| {
+            format!(
+                "{} {:.0}%/{:.0}%",
+                targets[r.target].class.name(),
+                100.0 * r.storage_share,
+                100.0 * r.success_rate
+            )
+        })
+        .collect::<Vec<_>>()
+        .join(", ");
+    info!(
+        "{} goal states{} · updates {} · focus {focus} · {batches_per_second:.1} batches/s · \
+         share/success {per_target}",
+        state.storage().len(),
+        if state.warming_up() {
+            " (warming up)"
+        } else {
+            ""
+        },
+        state.learner_updates(),
+    );
+    Ok(())
+}

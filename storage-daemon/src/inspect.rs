@@ -1,0 +1,134 @@
+//! `storage-daemon inspect RUN_DIR`: what a run's snapshot holds, read without a daemon.
+
+use std::path::Path;
+
+use anyhow::{Context, Result, bail};
+use serde_json::json;
+
+use crate::config::DaemonConfig;
+use crate::daemon::CONFIG_FILE;
+use crate::snapshot;
+use crate::state::State;
+
+/// Reads the run's configuration and snapshot.
+pub fn load(run_dir: &Path) -> Result<State> {
+    let config_path = run_dir.join(CONFIG_FILE);
+    if !run_dir.is_dir() {
+        bail!("no run directory {}", run_dir.display());
+    }
+    let text = std::fs::read_to_string(&config_path)
+        .with_context(|| format!("cannot read {}", config_path.display()))?;
+    let config: DaemonConfig = serde_json::from_str(&text)
+        .with_context(|| format!("{} is not a daemon configuration", config_path.display()))?;
+    if !snapshot::exists(run_dir) {
+        bail!(
+            "{} holds no {} yet (the daemon writes one every {} s and when it stops)",
+            run_dir.display(),
+            snapshot::FILE_NAME,
+            config.snapshot_secs
+        );
+    }
+    Ok(snapshot::read(run_dir, &config)?)
+}
+
+/// The snapshot's content as JSON.
+pub fn to_json(state: &State) -> serde_json::Value {
+    let config = state.config();
+    let targets = config.map.targets();
+    let totals = state.storage().totals();
+    let rows: Vec<_> = state
+        .report()
+        .into_iter()
+        .map(|r| {
+            json!({
+                "target": r.target,
+                "name": targets[r.target].class.name(),
+                "difficulty": targets[r.target].difficulty.name(),
+                "stored": r.stored,
+                "storage_share": r.storage_share,
+                "collected": totals.collected[r.target],
+                "sampled": totals.sampled[r.target],
+                "training_episodes": state.queried()[r.target],
+                "sampling_ratio": r.sampling_ratio,
+                "querying_ratio": r.querying_ratio,
+                "richness": if r.richness.is_nan() { None } else { Some(r.richness) },
+                "success_rate": r.success_rate,
+            })
+        })
+        .collect();
+    json!({
+        "map": config.map.as_str(),
+        "method": config.method,
+        "sampling": config.sampling.to_string(),
+        "querying": config.querying.to_string(),
+        "capacity": config.capacity,
+        "goal_states": state.storage().len(),
+        "inserted": state.storage().inserted(),
+        "warming_up": state.warming_up(),
+        "learner_updates": state.learner_updates(),
+        "focused_target": state.focus().map(|f| targets[f].class.name()),
+        "targets": rows,
+    })
+}
+
+/// Prints the snapshot of `run_dir` as a table or as JSON.
+pub fn print(run_dir: &Path, json: bool) -> Result<()> {
+    let state = load(run_dir)?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&to_json(&state))?);
+        return Ok(());
+    }
+    let config = state.config();
+    let targets = config.map.targets();
+    println!(
+        "{}: map {}, method {} (sampling {}, querying {})",
+        run_dir.display(),
+        config.map,
+        config.method,
+        config.sampling,
+        config.querying
+    );
+    println!(
+        "{} of {} goal states ({} ever inserted){}, {} learner updates seen, focus {}",
+        state.storage().len(),
+        config.capacity,
+        state.storage().inserted(),
+        if state.warming_up() {
+            ", warming up"
+        } else {
+            ""
+        },
+        state.learner_updates(),
+        state.focus().map_or("none", |f| targets[f].class.name())
+    );
+    println!(
+        "{:<8} {:>6} {:>8} {:>7} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8}",
+        "target",
+        "kind",
+        "stored",
+        "share",
+        "collected",
+        "sampled",
+        "sampling",
+        "querying",
+        "richness",
+        "success"
+    );
+    let totals = state.storage().totals();
+    for r in state.report() {
+        println!(
+            "{:<8} {:>6} {:>8} {:>6.1}% {:>9} {:>9} {:>7.1}% {:>7.1}% {:>8.2} {:>7.1}%",
+            targets[r.target].class.name(),
+            targets[r.target].difficulty.name(),
+            r.stored,
+            100.0 * r.storage_share,
+            totals.collected[r.target],
+            totals.sampled[r.target],
+            100.0 * r.sampling_ratio,
+            100.0 * r.querying_ratio,
+            r.richness,
+            100.0 * r.success_rate
+        );
+    }
+    Ok(())
+}

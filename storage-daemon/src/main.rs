@@ -1,0 +1,186 @@
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{Context, Result};
+use clap::{Args, Parser, Subcommand};
+use proto::MapName;
+use storage_daemon::config::{DaemonConfig, Querying, Sampling};
+use storage_daemon::{bench, daemon, inspect};
+
+/// The L-SA storage daemon: owns the goal storage, serves SupCon batches (adaptive sampling)
+/// and publishes which instruction to practise (active querying).
+#[derive(Parser)]
+#[command(name = "storage-daemon", version)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run the daemon of one training run until SIGINT or SIGTERM.
+    Run(RunArgs),
+    /// Print what a run directory's snapshot holds, without starting the daemon.
+    Inspect {
+        /// The run directory.
+        run_dir: PathBuf,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Remove the shared-memory files a run left behind (only when none of its processes
+    /// is alive).
+    Cleanup {
+        /// The run's iceoryx2 prefix.
+        #[arg(long)]
+        prefix: String,
+    },
+    /// Measure ingest, batch round trips and memory against a real daemon (a child process).
+    Bench(bench::BenchArgs),
+}
+
+#[derive(Args)]
+struct RunArgs {
+    /// The run directory: configuration, storage.csv and the snapshot go here.
+    #[arg(long)]
+    run_dir: PathBuf,
+    /// The run's iceoryx2 prefix (shared by all its processes).
+    #[arg(long)]
+    prefix: String,
+    /// The map.
+    #[arg(long, default_value = "studio-2n2h")]
+    map: String,
+    /// lsa, gdan, a5c, a3c, or an ablation row: uniform-sampling, a5c-sampling,
+    /// adaptive-sampling, a5c-querying, active-querying.
+    #[arg(long, default_value = "lsa")]
+    method: String,
+    /// Override the method's sampling rule: none, random, uniform, a5c, adaptive.
+    #[arg(long)]
+    sampling: Option<String>,
+    /// Override the method's querying rule: random, a5c, active.
+    #[arg(long)]
+    querying: Option<String>,
+    /// Goal states the storage holds.
+    #[arg(long, default_value_t = 100_000)]
+    capacity: usize,
+    /// Goal states stored before learning starts.
+    #[arg(long, default_value_t = 1_000)]
+    warmup: usize,
+    /// Episodes in each target's success-rate window.
+    #[arg(long, default_value_t = 100)]
+    window: usize,
+    /// Share of a SupCon batch for the focused target (adaptive sampling's m).
+    #[arg(long, default_value_t = 0.7)]
+    m: f64,
+    /// Learner updates between focus decisions.
+    #[arg(long, default_value_t = 50)]
+    focus_interval: u64,
+    /// Temperature of active querying, τa.
+    #[arg(long, default_value_t = 60.0)]
+    tau_a: f64,
+    /// Seconds between snapshots.
+    #[arg(long, default_value_t = 60.0)]
+    snapshot_secs: f64,
+    /// Seconds between rows of storage.csv.
+    #[arg(long, default_value_t = 10.0)]
+    report_secs: f64,
+    /// Seed of the sampler.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Check the configuration (and the snapshot, if any) and exit.
+    #[arg(long)]
+    check: bool,
+}
+
+impl RunArgs {
+    fn config(&self) -> Result<DaemonConfig, String> {
+        let map: MapName = self
+            .map
+            .parse()
+            .map_err(|e: proto::maps::UnknownMap| e.to_string())?;
+        let mut config = DaemonConfig::new(map, &self.method)?;
+        if let Some(s) = &self.sampling {
+            config.sampling = s.parse::<Sampling>()?;
+            config.method = "custom".into();
+        }
+        if let Some(q) = &self.querying {
+            config.querying = q.parse::<Querying>()?;
+            config.method = "custom".into();
+        }
+        config.capacity = self.capacity;
+        config.warmup = self.warmup;
+        config.window = self.window;
+        config.focus_share = self.m;
+        config.focus_interval = self.focus_interval;
+        config.tau_a = self.tau_a;
+        config.snapshot_secs = self.snapshot_secs;
+        config.report_secs = self.report_secs;
+        config.seed = self.seed;
+        config.validate()?;
+        Ok(config)
+    }
+}
+
+fn one_line_usage_error(e: clap::Error) -> ExitCode {
+    let text = e.to_string();
+    let first: Vec<&str> = text
+        .lines()
+        .take_while(|l| !l.trim().is_empty())
+        .map(str::trim)
+        .collect();
+    eprintln!(
+        "storage-daemon: {} (see `storage-daemon --help`)",
+        first.join(" ").trim_start_matches("error: ")
+    );
+    ExitCode::from(2)
+}
+
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) if !e.use_stderr() => {
+            print!("{e}");
+            return ExitCode::SUCCESS;
+        }
+        Err(e) => return one_line_usage_error(e),
+    };
+    tracing_subscriber::fmt()
+        .with_target(false)
+        .with_writer(std::io::stdout)
+        .init();
+    let outcome = match cli.command {
+        Command::Run(args) => match args.config() {
+            Err(why) => {
+                eprintln!("storage-daemon: {why}");
+                return ExitCode::from(2);
+            }
+            Ok(config) => run(args, config),
+        },
+        Command::Inspect { run_dir, json } => inspect::print(&run_dir, json),
+        Command::Cleanup { prefix } => proto::services::remove_stale_files(&prefix)
+            .with_context(|| format!("cannot remove the files of run {prefix}"))
+            .map(|n| println!("removed {n} shared-memory entries of run {prefix}")),
+        Command::Bench(args) => bench::run(args),
+    };
+    match outcome {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("storage-daemon: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(args: RunArgs, config: DaemonConfig) -> Result<()> {
+    if args.check {
+        daemon::open_state(&args.run_dir, &config)?;
+        proto::ServiceNames::new(&args.prefix)?;
+        println!("storage-daemon: configuration ok");
+        return Ok(());
+    }
+    daemon::run(daemon::Options {
+        run_dir: args.run_dir,
+        prefix: args.prefix,
+        config,
+    })
+}

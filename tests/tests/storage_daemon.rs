@@ -1,0 +1,345 @@
+//! The storage daemon as a real process: fed goal states and episode results over iceoryx2 from
+//! this test (as actors would), asked for SupCon batches (as the learner would), killed with
+//! SIGKILL after a snapshot and restarted.
+
+use std::time::Duration;
+
+use iceoryx2::prelude::*;
+use proto::episode::EpisodeResult;
+use proto::goal::GoalState;
+use proto::querying::QueryingDistribution;
+use proto::{PROTOCOL_VERSION, STACK_BYTES, ServiceNames, run_config};
+use storage_daemon::client::DaemonClient;
+use tests::{Process, Scratch, run, unique_prefix, wait_for};
+
+const LONG: Duration = Duration::from_secs(30);
+
+/// The stack of goal state `episode`: every byte is `episode + 1`, so a stack in a batch says
+/// which goal state it is.
+fn stack_of(episode: u64) -> [u8; STACK_BYTES] {
+    [(episode + 1) as u8; STACK_BYTES]
+}
+
+struct Actor {
+    goals: iceoryx2::port::publisher::Publisher<ipc::Service, GoalState, ()>,
+    results: iceoryx2::port::publisher::Publisher<ipc::Service, EpisodeResult, ()>,
+    querying: iceoryx2::port::subscriber::Subscriber<ipc::Service, QueryingDistribution, ()>,
+    _node: Node<ipc::Service>,
+}
+
+impl Actor {
+    fn open(prefix: &str) -> Actor {
+        let names = ServiceNames::new(prefix).unwrap();
+        let node = NodeBuilder::new()
+            .config(&run_config(prefix).unwrap())
+            .create::<ipc::Service>()
+            .unwrap();
+        let querying = proto::querying::open_service(&node, &names)
+            .unwrap()
+            .subscriber_builder()
+            .create()
+            .unwrap();
+        let goals = proto::goal::open_service(&node, &names)
+            .unwrap()
+            .publisher_builder()
+            .create()
+            .unwrap();
+        let results = proto::episode::open_service(&node, &names)
+            .unwrap()
+            .publisher_builder()
+            .create()
+            .unwrap();
+        Actor {
+            goals,
+            results,
+            querying,
+            _node: node,
+        }
+    }
+
+    fn send_goal(&self, version: u32, label: u32, episode: u64) {
+        let sample = self.goals.loan_uninit().unwrap();
+        sample
+            .write_payload(GoalState {
+                version,
+                actor_id: 7,
+                episode_id: episode,
+                label,
+                reserved: 0,
+                observation: stack_of(episode),
+            })
+            .send()
+            .unwrap();
+    }
+
+    fn send_result(&self, instruction: u32, outcome: u8) {
+        self.results
+            .send_copy(EpisodeResult {
+                version: PROTOCOL_VERSION,
+                actor_id: 7,
+                episode_id: 0,
+                behaviour_version: 1,
+                instruction,
+                steps: 10,
+                outcome,
+                reserved: [0; 3],
+                episode_return: 0.0,
+            })
+            .unwrap();
+    }
+
+    /// The newest distribution the daemon published, once it satisfies `ready`.
+    fn distribution(&self, ready: impl Fn(&QueryingDistribution) -> bool) -> QueryingDistribution {
+        let mut last = None;
+        wait_for("the querying distribution", LONG, || {
+            while let Some(s) = self.querying.receive().unwrap() {
+                last = Some(*s.payload());
+            }
+            last.filter(|d| ready(d))
+        })
+    }
+}
+
+/// Label counts of a batch, after checking every stack is a goal state of its label byte for
+/// byte: label 0 was sent as episodes 0..20, label 1 as 20..40.
+fn label_counts(batch: &storage_daemon::client::Batch) -> [usize; 4] {
+    let mut counts = [0; 4];
+    for i in 0..batch.count as usize {
+        let label = batch.labels[i];
+        let stack = &batch.observations[i * STACK_BYTES..(i + 1) * STACK_BYTES];
+        let episode = stack[0] as u64 - 1;
+        assert_eq!(
+            stack,
+            &stack_of(episode)[..],
+            "stack {i} is not one that was sent"
+        );
+        assert_eq!(
+            label as u64,
+            episode / 20,
+            "stack {i} has another label than sent"
+        );
+        counts[label as usize] += 1;
+    }
+    counts
+}
+
+fn daemon_args<'a>(dir: &'a str, prefix: &'a str) -> Vec<&'a str> {
+    vec![
+        "run",
+        "--run-dir",
+        dir,
+        "--prefix",
+        prefix,
+        "--map",
+        "studio-2n2h",
+        "--method",
+        "lsa",
+        "--capacity",
+        "1000",
+        "--warmup",
+        "40",
+        "--window",
+        "10",
+        "--snapshot-secs",
+        "0.3",
+        "--report-secs",
+        "0.2",
+    ]
+}
+
+#[test]
+fn the_daemon_serves_its_rules_over_iceoryx2_and_comes_back_after_kill_9() {
+    let scratch = Scratch::new("daemon-rules");
+    let prefix = unique_prefix("daemon-rules");
+    let dir = scratch.path().join("run");
+    let dir_s = dir.to_str().unwrap();
+    let log = scratch.path().join("daemon.log");
+    let daemon = Process::start("storage-daemon", &daemon_args(dir_s, &prefix), &log);
+    let actor = Actor::open(&prefix);
+
+    // Warming up: uniform instructions, actors act at random.
+    let d = actor.distribution(|_| true);
+    assert_eq!(
+        (d.warming_up, d.n_targets, d.warmup_goal_states),
+        (1, 4, 40)
+    );
+    assert_eq!(&d.probabilities[..4], &[0.25; 4]);
+
+    for episode in 0..40 {
+        actor.send_goal(PROTOCOL_VERSION, (episode / 20) as u32, episode);
+    }
+    // Warm-up done with (20, 20, 0, 0) stored of capacity 1,000: logits 1/(0.5·60) = 0.033
+    // for the stored two and 1/(0.001·60) = 16.7 for the empty two, so A ≈ (0, 0, ½, ½).
+    let d = actor.distribution(|d| d.goal_states == 40);
+    assert_eq!(d.warming_up, 0);
+    assert!(
+        d.probabilities[0] < 1e-6 && d.probabilities[1] < 1e-6,
+        "{d:?}"
+    );
+    assert!((d.probabilities[2] - 0.5).abs() < 1e-6, "{d:?}");
+
+    // No focus yet (all rates zero): uniform over the stored targets, 40 / 40.
+    let mut learner = DaemonClient::open(&prefix).unwrap();
+    let batch = learner.request(80, 10, LONG).unwrap().expect("a batch");
+    assert_eq!((batch.count, batch.focused_target), (80, -1));
+    assert_eq!(label_counts(&batch), [40, 40, 0, 0]);
+    drop(batch);
+
+    // Target 1 succeeds 3 times in 3; at learner update 50 the focus is decided: from all
+    // zeros, target 1 (0 → 0.3). B = 0.075 + 0.7 = 0.775 for it and 0.075 for target 0; the
+    // empty 2 and 3 give theirs away: 80 · 0.075 / 0.85 = 7.06 → 7 and 80 · 0.775 / 0.85 =
+    // 72.94 → 73.
+    for _ in 0..3 {
+        actor.send_result(1, 1);
+    }
+    actor.send_result(0, 0);
+    let inspect_json = || {
+        let out = run("storage-daemon", &["inspect", dir_s, "--json"]);
+        out.status
+            .success()
+            .then(|| serde_json::from_slice::<serde_json::Value>(&out.stdout).unwrap())
+    };
+    let episodes = |j: &serde_json::Value| {
+        let t = j["targets"].as_array().unwrap();
+        t.iter()
+            .map(|t| t["training_episodes"].as_u64().unwrap())
+            .collect::<Vec<_>>()
+    };
+    wait_for("a snapshot with the four results", LONG, || {
+        inspect_json().filter(|j| episodes(j) == [1, 3, 0, 0])
+    });
+    let batch = learner.request(80, 50, LONG).unwrap().expect("a batch");
+    assert_eq!(batch.focused_target, 1);
+    assert_eq!(label_counts(&batch), [7, 73, 0, 0]);
+    drop(batch);
+
+    // A goal state of another protocol version is refused, logged, and not stored.
+    actor.send_goal(PROTOCOL_VERSION + 1, 0, 3);
+    wait_for("the refusal in the log", LONG, || {
+        daemon
+            .log()
+            .contains("protocol version mismatch")
+            .then_some(())
+    });
+    assert_eq!(actor.distribution(|_| true).goal_states, 40);
+
+    // Once a snapshot holds the focus decision, kill -9 and restart.
+    wait_for("a snapshot with update 50", LONG, || {
+        inspect_json().filter(|j| j["learner_updates"] == 50)
+    });
+    let status = daemon.signal_and_wait(libc::SIGKILL);
+    assert!(!status.success());
+    let daemon = Process::start("storage-daemon", &daemon_args(dir_s, &prefix), &log);
+    let d = actor.distribution(|d| d.learner_updates == 50);
+    assert_eq!((d.goal_states, d.warming_up), (40, 0));
+    // Update 60 decides nothing new: the focus is still target 1, restored from the snapshot.
+    let batch = learner.request(80, 60, LONG).unwrap().expect("a batch");
+    assert_eq!(batch.focused_target, 1);
+    assert_eq!(label_counts(&batch), [7, 73, 0, 0]);
+    drop(batch);
+    assert!(
+        daemon.log().contains("restored 40 goal states"),
+        "{}",
+        daemon.log()
+    );
+
+    // SIGTERM writes a final snapshot; inspect shows the counts behind every ratio.
+    assert!(daemon.signal_and_wait(libc::SIGTERM).success());
+    let j = inspect_json().expect("inspect after SIGTERM");
+    let targets = j["targets"].as_array().unwrap();
+    let col = |key: &str| {
+        targets
+            .iter()
+            .map(|t| t[key].as_u64().unwrap())
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(col("stored"), [20, 20, 0, 0]);
+    assert_eq!(col("collected"), [20, 20, 0, 0]);
+    assert_eq!(col("sampled"), [40 + 7 + 7, 40 + 73 + 73, 0, 0]);
+    assert_eq!(episodes(&j), [1, 3, 0, 0]);
+    assert_eq!(j["learner_updates"], 60);
+    assert_eq!(j["focused_target"], "Armor");
+    // richness of target 0: 20 collected / 54 sampled.
+    let richness = targets[0]["richness"].as_f64().unwrap();
+    assert!((richness - 20.0 / 54.0).abs() < 1e-12);
+
+    // storage.csv: the header and four rows per report, the last showing the focus.
+    let csv = std::fs::read_to_string(dir.join("storage.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    assert_eq!(header[3], "target");
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert!(
+        rows.len() >= 8 && rows.len().is_multiple_of(4),
+        "{} rows",
+        rows.len()
+    );
+    let last = &rows[rows.len() - 3];
+    assert_eq!((last[3], last[11]), ("1", "Armor"), "{last:?}");
+    assert_eq!(last[10], "1.0000", "target 1's success rate: {last:?}");
+
+    drop(actor);
+    drop(learner);
+    proto::services::remove_stale_files(&prefix).unwrap();
+}
+
+#[test]
+fn bad_configuration_is_one_line_and_starts_nothing() {
+    let scratch = Scratch::new("daemon-bad");
+    let dir = scratch.path().join("run");
+    let dir_s = dir.to_str().unwrap();
+    let base = ["run", "--run-dir", dir_s, "--prefix", "bad"];
+    for (extra, expect) in [
+        (&["--method", "lsaa"][..], "unknown method `lsaa`"),
+        (&["--capacity", "0"][..], "capacity"),
+        (&["--m", "1.5"][..], "m (focus share)"),
+        (&["--tau-a", "0"][..], "τa"),
+        (&["--map", "nowhere"][..], "unknown map `nowhere`"),
+        (&["--sampling", "best"][..], "unknown sampling rule `best`"),
+        (&["--capacity", "ten"][..], "invalid value 'ten'"),
+    ] {
+        let args: Vec<&str> = base.iter().chain(extra).copied().collect();
+        let out = run("storage-daemon", &args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{extra:?}: {err}");
+        assert!(
+            err.contains(expect) && err.trim().lines().count() == 1,
+            "{extra:?}: {err}"
+        );
+        assert!(!dir.exists(), "{extra:?} created the run directory");
+    }
+    let out = run("storage-daemon", &["inspect", dir_s]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("no run directory"),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_foreign_snapshot_stops_the_daemon_and_is_left_alone() {
+    let scratch = Scratch::new("daemon-foreign");
+    let prefix = unique_prefix("daemon-foreign");
+    let dir = scratch.path().join("run");
+    std::fs::create_dir_all(&dir).unwrap();
+    let foreign = b"these are not the goal states you are looking for";
+    std::fs::write(dir.join("storage.snapshot"), foreign).unwrap();
+    let log = scratch.path().join("daemon.log");
+    let mut daemon = Process::start(
+        "storage-daemon",
+        &daemon_args(dir.to_str().unwrap(), &prefix),
+        &log,
+    );
+    let status = daemon.wait_timeout(LONG).expect("the daemon stops");
+    assert!(!status.success());
+    let text = daemon.log();
+    assert!(
+        text.contains("storage.snapshot") && text.contains("not a goal-storage snapshot"),
+        "{text}"
+    );
+    assert_eq!(
+        std::fs::read(dir.join("storage.snapshot")).unwrap(),
+        foreign
+    );
+    proto::services::remove_stale_files(&prefix).unwrap();
+}
