@@ -29,6 +29,9 @@ pub struct BenchArgs {
     /// Stacks per batch.
     #[arg(long, default_value_t = 80)]
     batch: usize,
+    /// Seconds of requests against a daemon writing snapshots in the background.
+    #[arg(long, default_value_t = 20.0)]
+    busy_secs: f64,
     /// Print JSON instead of a table.
     #[arg(long)]
     json: bool,
@@ -175,6 +178,48 @@ fn measure(args: &BenchArgs, prefix: &str, dir: &std::path::Path) -> Result<()> 
     let snapshot_mb =
         std::fs::metadata(PathBuf::from(dir).join("run/storage.snapshot"))?.len() as f64 / 1e6;
 
+    // A second daemon restored from that snapshot, writing a new one in the background every
+    // second, while batches are requested for `--busy-secs`.
+    let log_path = dir.join("daemon2.log");
+    // What the first daemon published last is no news of the second.
+    while querying.receive().map_err(|e| anyhow::anyhow!("{e:?}"))?.is_some() {}
+    let started = Instant::now();
+    let child = Command::new(std::env::current_exe()?)
+        .args(["run", "--prefix", prefix, "--run-dir"])
+        .arg(dir.join("run"))
+        .args(["--capacity", &args.capacity.to_string()])
+        .args(["--warmup", &args.capacity.min(1_000).to_string()])
+        .args(["--snapshot-secs", "1", "--report-secs", "1e9"])
+        .stdout(Stdio::from(std::fs::File::create(&log_path)?))
+        .spawn()
+        .context("cannot restart the daemon")?;
+    let pid = child.id();
+    let mut daemon = Daemon(Some(child));
+    while stored(Instant::now() + Duration::from_secs(120))? < args.capacity as u64 {
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let restart = started.elapsed().as_secs_f64();
+    let mut busy = Vec::new();
+    let started = Instant::now();
+    while started.elapsed().as_secs_f64() < args.busy_secs {
+        let t = Instant::now();
+        client
+            .request(args.batch, 0, Duration::from_secs(10))
+            .map_err(anyhow::Error::msg)?
+            .context("the restored daemon did not answer")?;
+        busy.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    busy.sort_by(f64::total_cmp);
+    // SAFETY: as above, our unreaped child.
+    unsafe { libc::kill(pid as i32, libc::SIGTERM) };
+    daemon.0.take().expect("ours").wait()?;
+    let log = std::fs::read_to_string(&log_path)?;
+    let background: Vec<f64> = log
+        .lines()
+        .filter(|l| l.contains("background snapshot: "))
+        .filter_map(|l| l.rsplit(" in ").next()?.trim_end_matches(" s").parse().ok())
+        .collect();
+
     let stack_mb = (args.capacity * STACK_BYTES) as f64 / 1e6;
     let rows = json!({
         "capacity": args.capacity,
@@ -187,6 +232,12 @@ fn measure(args: &BenchArgs, prefix: &str, dir: &std::path::Path) -> Result<()> 
         "stacks_mb": stack_mb,
         "sigterm_to_exit_s": stop,
         "snapshot_mb": snapshot_mb,
+        "restart_to_serving_s": restart,
+        "during_background_snapshots": {
+            "requests": busy.len(), "snapshots": background.len(),
+            "p50_ms": percentile(&busy, 0.5), "p99_ms": percentile(&busy, 0.99),
+            "max_ms": percentile(&busy, 1.0),
+        },
     });
     if args.json {
         println!("{}", serde_json::to_string_pretty(&rows)?);
@@ -222,5 +273,21 @@ fn measure(args: &BenchArgs, prefix: &str, dir: &std::path::Path) -> Result<()> 
         "SIGTERM to exit, final snapshot (s)", stop
     );
     println!("{:<44} {:>12.0}", "snapshot size (MB)", snapshot_mb);
+    println!(
+        "{:<44} {:>12.2}",
+        "restart from the snapshot to serving (s)", restart
+    );
+    println!(
+        "{:<44} {:>12}",
+        "requests during background snapshots",
+        format!("{} / {} snaps", busy.len(), background.len())
+    );
+    for (name, p) in [("p50", 0.5), ("p99", 0.99), ("max", 1.0)] {
+        println!(
+            "{:<44} {:>12.3}",
+            format!("  round trip meanwhile, {name} (ms)"),
+            percentile(&busy, p)
+        );
+    }
     Ok(())
 }

@@ -4,7 +4,8 @@
 //! for them), then the goal states and episode results the actors sent (a bounded number per
 //! pass, so a burst cannot delay a request by more than a few milliseconds), then, when due,
 //! publish the querying distribution (every 20 ms), a report (`storage.csv` and a log line) and
-//! a snapshot. SIGINT or SIGTERM ends the loop; the final snapshot is written before exit.
+//! a snapshot (by a forked child, see [`SnapshotWriter`]). SIGINT or SIGTERM ends the loop; the
+//! final snapshot is written in place before exit.
 
 use std::fs::{File, OpenOptions};
 use std::io::{BufWriter, Write};
@@ -33,7 +34,7 @@ const CSV_HEADER: &str = "unix_time,learner_updates,goal_states,target,name,stor
                           sampling_ratio,querying_ratio,richness,success_rate,focused";
 
 const PUBLISH_EVERY: Duration = Duration::from_millis(20);
-const CYCLE: Duration = Duration::from_micros(500);
+const CYCLE: Duration = Duration::from_micros(200);
 /// Goal states and results taken per pass before requests are looked at again.
 const INGEST_PER_PASS: usize = 64;
 
@@ -159,6 +160,7 @@ pub fn run(options: Options) -> Result<()> {
     let mut last_report = Instant::now();
     let mut last_snapshot = Instant::now();
     let mut changed = false;
+    let mut writer = SnapshotWriter::default();
     let mut was_warming = state.warming_up();
     let mut served = 0u64;
     let mut served_since = 0u64;
@@ -286,8 +288,12 @@ pub fn run(options: Options) -> Result<()> {
             served_since = 0;
             last_report = Instant::now();
         }
-        if changed && last_snapshot.elapsed().as_secs_f64() >= config.snapshot_secs {
-            write_snapshot(&state, &run_dir)?;
+        writer.poll(&run_dir);
+        if changed
+            && !writer.busy()
+            && last_snapshot.elapsed().as_secs_f64() >= config.snapshot_secs
+        {
+            writer.start(&state, &run_dir)?;
             changed = false;
             last_snapshot = Instant::now();
         }
@@ -295,16 +301,114 @@ pub fn run(options: Options) -> Result<()> {
 
     info!("{signal:?}: writing the final snapshot", signal = stop);
     report(&state, &mut csv, 0.0)?;
-    write_snapshot(&state, &run_dir)?;
+    writer.abandon(&run_dir);
+    write_snapshot(&state, &run_dir, "final snapshot")?;
     info!("stopped after serving {served} SupCon batches");
     Ok(())
 }
 
-fn write_snapshot(state: &State, run_dir: &Path) -> Result<()> {
+/// Writes periodic snapshots from a forked child, so the daemon keeps serving while a full
+/// storage (2.8 GB) goes to disk: the child sees the state as it was at the fork (the kernel
+/// copies a page only when the daemon changes it), writes it and exits. Forking is only sound
+/// while the process has one thread, which the daemon checks each time; with more it writes
+/// in place instead.
+#[derive(Default)]
+struct SnapshotWriter {
+    running: Option<(i32, Instant)>,
+}
+
+impl SnapshotWriter {
+    fn busy(&self) -> bool {
+        self.running.is_some()
+    }
+
+    fn start(&mut self, state: &State, run_dir: &Path) -> Result<()> {
+        if !single_threaded() {
+            return write_snapshot(state, run_dir, "snapshot");
+        }
+        // SAFETY: the process has one thread (checked above), so the child may run any code;
+        // it only writes the snapshot and leaves by `_exit`, running no destructor of the
+        // parent's state (iceoryx2 ports, files).
+        let pid = unsafe { libc::fork() };
+        match pid {
+            -1 => {
+                warn!(
+                    "cannot fork a snapshot writer ({}); writing in place",
+                    std::io::Error::last_os_error()
+                );
+                write_snapshot(state, run_dir, "snapshot")
+            }
+            0 => {
+                // SAFETY: prctl and _exit in the single-threaded child.
+                unsafe { libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) };
+                let code = match write_snapshot(state, run_dir, "background snapshot") {
+                    Ok(()) => 0,
+                    Err(e) => {
+                        eprintln!("storage-daemon: background snapshot failed: {e:#}");
+                        1
+                    }
+                };
+                unsafe { libc::_exit(code) }
+            }
+            child => {
+                self.running = Some((child, Instant::now()));
+                Ok(())
+            }
+        }
+    }
+
+    /// Reaps a finished writer.
+    fn poll(&mut self, run_dir: &Path) {
+        let Some((pid, started)) = self.running else {
+            return;
+        };
+        let mut status = 0;
+        // SAFETY: waitpid on our own child, without blocking.
+        let done = unsafe { libc::waitpid(pid, &mut status, libc::WNOHANG) };
+        if done == 0 {
+            return;
+        }
+        self.running = None;
+        if !(libc::WIFEXITED(status) && libc::WEXITSTATUS(status) == 0) {
+            warn!(
+                "the snapshot writer {pid} failed after {:.1} s (status {status}); the previous \
+                 snapshot stays",
+                started.elapsed().as_secs_f64()
+            );
+            let _ = std::fs::remove_file(snapshot::temporary_in(run_dir, pid as u32));
+        }
+    }
+
+    /// Stops a writer that is still running (at shutdown the daemon writes in place).
+    fn abandon(&mut self, run_dir: &Path) {
+        if let Some((pid, _)) = self.running.take() {
+            // SAFETY: kill and a blocking waitpid on our own unreaped child.
+            unsafe {
+                libc::kill(pid, libc::SIGKILL);
+                libc::waitpid(pid, std::ptr::null_mut(), 0);
+            }
+            let _ = std::fs::remove_file(snapshot::temporary_in(run_dir, pid as u32));
+        }
+    }
+}
+
+fn single_threaded() -> bool {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find_map(|l| l.strip_prefix("Threads:"))
+                .map(|n| n.trim() == "1")
+        })
+        .unwrap_or(false)
+}
+
+/// Writes a snapshot and logs it as the `kind` of snapshot it is.
+fn write_snapshot(state: &State, run_dir: &Path, kind: &str) -> Result<()> {
     let started = Instant::now();
     let bytes = snapshot::write(state, run_dir)?;
     info!(
-        "snapshot: {} goal states, {:.1} MB in {:.2} s",
+        "{kind}: {} goal states, {:.1} MB in {:.2} s",
         state.storage().len(),
         bytes as f64 / 1e6,
         started.elapsed().as_secs_f64()
