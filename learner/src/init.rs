@@ -16,14 +16,27 @@ use rand_pcg::Pcg64Mcg;
 /// A `VarBuilder` backend that draws each requested variable from a seeded generator.
 pub struct SeededInit {
     rng: Mutex<Pcg64Mcg>,
+    trainable: bool,
 }
 
 impl SeededInit {
-    /// A variable builder whose variables are drawn from the stream of `seed`.
+    /// A variable builder whose variables (trainable tensors) are drawn from the stream of
+    /// `seed`.
     pub fn var_builder(seed: u64, device: &Device) -> VarBuilder<'static> {
+        Self::builder(seed, true, device)
+    }
+
+    /// The same draws as plain tensors, for a network that only acts: candle records no graph
+    /// for it. Its parameters are usually overwritten at once with [`crate::Policy::import_flat`].
+    pub fn inference_builder(seed: u64, device: &Device) -> VarBuilder<'static> {
+        Self::builder(seed, false, device)
+    }
+
+    fn builder(seed: u64, trainable: bool, device: &Device) -> VarBuilder<'static> {
         let seed = (u128::from(seed) << 64) | 0x5851_f42d_4c95_7f2d;
         let backend = SeededInit {
             rng: Mutex::new(Pcg64Mcg::new(seed | 1)),
+            trainable,
         };
         VarBuilder::from_backend(Box::new(backend), DType::F32, device.clone())
     }
@@ -62,8 +75,12 @@ impl SimpleBackend for SeededInit {
         }
         let mut rng = self.rng.lock().expect("init generator poisoned");
         let values = draw(&mut rng, h, s.elem_count())?;
-        let var = Var::from_tensor(&Tensor::from_vec(values, s, dev)?)?;
-        Ok(var.as_tensor().clone())
+        let tensor = Tensor::from_vec(values, s, dev)?;
+        if self.trainable {
+            Ok(Var::from_tensor(&tensor)?.as_tensor().clone())
+        } else {
+            Ok(tensor)
+        }
     }
 
     fn get_unchecked(&self, name: &str, _dtype: DType, _dev: &Device) -> Result<Tensor> {

@@ -4,8 +4,11 @@
 //! Actors reuse [`model::Policy`] read-only for inference. This crate owns the maths of
 //! learning; it does not own the simulator, the goal storage or the sampling rules.
 
+pub mod alloc;
+pub mod bench;
 pub mod checkpoint;
 pub mod conv;
+mod fused;
 pub mod init;
 pub mod loss;
 pub mod model;

@@ -1,0 +1,321 @@
+//! `learner bench`: how fast the learner's maths runs on this machine, next to what the
+//! machine's matmul can do.
+//!
+//! Each thread count runs in its own child process (`RAYON_NUM_THREADS`), because candle's and
+//! gemm's thread pools are sized once, at start. A child times, as the median over `reps`
+//! after one warm-up: the combined update (A3C on one T = 20 episode + SupCon on 80 goal
+//! states, forward, backward, clipping and AMSGrad), the A3C-only and SupCon-only updates, an
+//! inference step at batch 1 and 20, and a square f32 matmul. FLOPs are counted from the
+//! shapes: the multiply-adds (×2) of every convolution, linear layer, LSTM product and SupCon
+//! similarity, forward and backward (the observation gets no gradient); element-wise work and
+//! the optimiser are not counted.
+
+use std::process::Command;
+use std::time::Instant;
+
+use anyhow::Context;
+use candle_core::{DType, Device, Tensor};
+use proto::{NUM_ACTIONS, OBS_HEIGHT, STACK_CHANNELS};
+use serde_json::{Value, json};
+
+use crate::init::SeededInit;
+use crate::model::{LstmState, ModelConfig, Policy};
+use crate::optim::AmsGradConfig;
+use crate::train::{Episode, SupconBatch, Trainer};
+
+/// Steps of the benchmark episode.
+pub const EPISODE_STEPS: usize = 20;
+/// Goal states in the benchmark SupCon batch.
+pub const SUPCON_BATCH: usize = 80;
+/// Side of the square matmul the network is compared with.
+pub const MATMUL_SIDE: usize = 1024;
+
+/// What `learner bench` runs.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct BenchConfig {
+    /// Timed repetitions of each measurement (after one warm-up).
+    pub reps: usize,
+    /// Thread counts, one child process each.
+    pub threads: Vec<usize>,
+    /// Print JSON instead of a table.
+    pub json: bool,
+}
+
+/// FLOPs of the network's pieces, counted from its shapes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Flops {
+    /// Forward of the four convolutions for one stack.
+    pub conv_forward: u64,
+    /// Backward of the convolutions for one stack: every kernel gradient, and the input
+    /// gradient of all but the first layer.
+    pub conv_backward: u64,
+    /// Forward of the feature extractor's linear layer for one stack.
+    pub fc: u64,
+    /// The gate's linear layer, once per episode.
+    pub gate: u64,
+    /// One LSTM step (input and recurrent products).
+    pub lstm: u64,
+    /// Both heads for one step.
+    pub heads: u64,
+}
+
+impl Flops {
+    /// Counts the network of `config`.
+    pub fn of(config: &ModelConfig) -> Flops {
+        let mut side = OBS_HEIGHT;
+        let mut c_in = STACK_CHANNELS;
+        let (mut forward, mut backward) = (0, 0);
+        for (i, &c_out) in config.conv_channels.iter().enumerate() {
+            side = (side - 1) / 2 + 1;
+            let layer = 2 * (side * side * c_out * c_in * 9) as u64;
+            forward += layer;
+            backward += if i == 0 { layer } else { 2 * layer };
+            c_in = c_out;
+        }
+        let linear = |i: usize, o: usize| 2 * (i * o) as u64;
+        Flops {
+            conv_forward: forward,
+            conv_backward: backward,
+            fc: linear(config.flat_features(), config.features),
+            gate: linear(config.embedding, config.features),
+            lstm: linear(config.features, 4 * config.lstm) + linear(config.lstm, 4 * config.lstm),
+            heads: linear(config.lstm, config.head_hidden) * 2
+                + linear(config.head_hidden, NUM_ACTIONS)
+                + linear(config.head_hidden, 1),
+        }
+    }
+
+    /// Forward + backward of the feature extractor for `n` stacks.
+    fn extractor_update(&self, n: u64) -> u64 {
+        n * (self.conv_forward + self.conv_backward + 3 * self.fc)
+    }
+
+    /// The A3C update of one episode of `t` steps.
+    pub fn a3c_update(&self, t: u64) -> u64 {
+        self.extractor_update(t) + 3 * (self.gate + t * (self.lstm + self.heads))
+    }
+
+    /// The SupCon update of a batch of `b` stacks of `features` each.
+    pub fn supcon_update(&self, b: u64, features: u64) -> u64 {
+        self.extractor_update(b) + 3 * 2 * b * b * features
+    }
+
+    /// One acting step for a batch of `b`.
+    pub fn step(&self, b: u64) -> u64 {
+        self.gate + b * (self.conv_forward + self.fc + self.lstm + self.heads)
+    }
+}
+
+/// Median wall time of `f` in milliseconds over `reps` runs after one warm-up.
+fn time_ms(reps: usize, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow::Result<f64> {
+    f()?;
+    let mut times = Vec::with_capacity(reps);
+    for _ in 0..reps {
+        let start = Instant::now();
+        f()?;
+        times.push(start.elapsed().as_secs_f64() * 1e3);
+    }
+    times.sort_by(f64::total_cmp);
+    Ok(times[times.len() / 2])
+}
+
+fn random_stacks(n: usize, seed: u64) -> anyhow::Result<Tensor> {
+    let mut x = seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1;
+    let bytes: Vec<u8> = (0..n * proto::STACK_BYTES)
+        .map(|_| {
+            // xorshift: cheap, deterministic filler for the benchmark's pixels.
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x >> 32) as u8
+        })
+        .collect();
+    Ok(Tensor::from_vec(
+        bytes,
+        (n, STACK_CHANNELS, OBS_HEIGHT, OBS_HEIGHT),
+        &Device::Cpu,
+    )?)
+}
+
+/// One measurement: its name, its median time and its FLOPs.
+fn row(name: &str, ms: f64, flop: u64, matmul_gflops: f64) -> Value {
+    let gflops = flop as f64 / (ms * 1e6);
+    json!({
+        "name": name,
+        "ms": ms,
+        "per_s": 1e3 / ms,
+        "gflop": flop as f64 / 1e9,
+        "gflops": gflops,
+        "of_matmul": gflops / matmul_gflops,
+    })
+}
+
+/// The measurements of one process (its thread count fixed by the environment), as JSON.
+pub fn run_child(reps: usize) -> anyhow::Result<Value> {
+    let device = Device::Cpu;
+    let config = ModelConfig::paper(4);
+    let flops = Flops::of(&config);
+
+    let a = Tensor::ones((MATMUL_SIDE, MATMUL_SIDE), DType::F32, &device)?;
+    let matmul_ms = time_ms(reps, || Ok(a.matmul(&a).map(drop)?))?;
+    let matmul_gflops = 2.0 * (MATMUL_SIDE as f64).powi(3) / (matmul_ms * 1e6);
+
+    let policy = Policy::new(&config, SeededInit::var_builder(1, &device))?;
+    let mut trainer = Trainer::new(policy, AmsGradConfig::default());
+    let stacks = random_stacks(EPISODE_STEPS, 2)?;
+    let actions: Vec<u8> = (0..EPISODE_STEPS)
+        .map(|t| (t % NUM_ACTIONS) as u8)
+        .collect();
+    let mut rewards = vec![-0.01f32; EPISODE_STEPS];
+    rewards[EPISODE_STEPS - 1] = 10.0;
+    let episode = Episode {
+        stacks: &stacks,
+        instruction: 1,
+        actions: &actions,
+        rewards: &rewards,
+    };
+    let goals = random_stacks(SUPCON_BATCH, 3)?;
+    let labels: Vec<u32> = (0..SUPCON_BATCH as u32).map(|i| i % 4).collect();
+    let batch = SupconBatch {
+        stacks: &goals,
+        labels: &labels,
+    };
+    let t = EPISODE_STEPS as u64;
+    let (b, f) = (SUPCON_BATCH as u64, config.features as u64);
+    let mut rows = Vec::new();
+    let combined = time_ms(reps, || {
+        Ok(trainer.update(&[episode], Some(&batch)).map(drop)?)
+    })?;
+    let combined_flop = flops.a3c_update(t) + flops.supcon_update(b, f);
+    rows.push(row(
+        "combined update",
+        combined,
+        combined_flop,
+        matmul_gflops,
+    ));
+    let a3c = time_ms(reps, || Ok(trainer.update(&[episode], None).map(drop)?))?;
+    rows.push(row(
+        "A3C update (T=20)",
+        a3c,
+        flops.a3c_update(t),
+        matmul_gflops,
+    ));
+    let supcon = time_ms(reps, || Ok(trainer.update(&[], Some(&batch)).map(drop)?))?;
+    rows.push(row(
+        "SupCon update (80)",
+        supcon,
+        flops.supcon_update(b, f),
+        matmul_gflops,
+    ));
+
+    let acting = Policy::new(&config, SeededInit::inference_builder(1, &device))?;
+    acting.import_flat(&trainer.policy.export_flat()?)?;
+    for batch in [1usize, 20] {
+        let stacks = random_stacks(batch, 4)?;
+        let instructions = Tensor::from_vec(vec![1u32; batch], batch, &device)?;
+        let state = LstmState::zeros(batch, &config, &device)?;
+        let ms = time_ms(reps, || {
+            Ok(acting.step(&stacks, &instructions, &state).map(drop)?)
+        })?;
+        let name = format!("inference step, batch {batch}");
+        rows.push(row(&name, ms, flops.step(batch as u64), matmul_gflops));
+    }
+    Ok(json!({
+        "threads": candle_core::utils::get_num_threads(),
+        "matmul_gflops": matmul_gflops,
+        "matmul_side": MATMUL_SIDE,
+        "measurements": rows,
+    }))
+}
+
+/// Runs one child per thread count and returns the report: a table, or JSON.
+pub fn run(config: &BenchConfig) -> anyhow::Result<String> {
+    let exe = std::env::current_exe().context("finding the learner binary")?;
+    let mut reports = Vec::new();
+    for &threads in &config.threads {
+        let output = Command::new(&exe)
+            .args(["bench", "--child", "--reps", &config.reps.to_string()])
+            .env("RAYON_NUM_THREADS", threads.to_string())
+            .output()
+            .with_context(|| format!("starting {}", exe.display()))?;
+        if !output.status.success() {
+            anyhow::bail!(
+                "the {threads}-thread benchmark failed: {}",
+                String::from_utf8_lossy(&output.stderr).trim()
+            );
+        }
+        let report: Value = serde_json::from_slice(&output.stdout)
+            .with_context(|| format!("reading the {threads}-thread benchmark's report"))?;
+        reports.push(report);
+    }
+    let params = Policy::new(
+        &ModelConfig::paper(4),
+        SeededInit::inference_builder(0, &Device::Cpu),
+    )?
+    .n_params();
+    let all = json!({ "reps": config.reps, "parameters": params, "runs": reports });
+    if config.json {
+        return Ok(serde_json::to_string_pretty(&all)?);
+    }
+    Ok(table(&all))
+}
+
+fn table(all: &Value) -> String {
+    let mut out = format!(
+        "learner bench: SPEC 4 network ({} parameters), median of {} runs\n",
+        all["parameters"], all["reps"]
+    );
+    out.push_str(&format!(
+        "{:>7}  {:<28} {:>9} {:>9} {:>8} {:>9} {:>10}\n",
+        "threads", "measurement", "ms", "per s", "GFLOP", "GFLOP/s", "of matmul"
+    ));
+    for run in all["runs"].as_array().into_iter().flatten() {
+        let threads = run["threads"].as_u64().unwrap_or(0);
+        let f = |v: &Value| v.as_f64().unwrap_or(f64::NAN);
+        for m in run["measurements"].as_array().into_iter().flatten() {
+            out.push_str(&format!(
+                "{:>7}  {:<28} {:>9.2} {:>9.1} {:>8.3} {:>9.1} {:>9.0} %\n",
+                threads,
+                m["name"].as_str().unwrap_or("?"),
+                f(&m["ms"]),
+                f(&m["per_s"]),
+                f(&m["gflop"]),
+                f(&m["gflops"]),
+                100.0 * f(&m["of_matmul"]),
+            ));
+        }
+        out.push_str(&format!(
+            "{:>7}  {:<28} {:>9} {:>9} {:>8} {:>9.1}\n",
+            threads,
+            format!("f32 matmul {}x{}", run["matmul_side"], run["matmul_side"]),
+            "",
+            "",
+            "",
+            f(&run["matmul_gflops"]),
+        ));
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Counted layer by layer (FLOPs = 2 × multiply-adds): convs 2·21²·32·16·9 = 4,064,256,
+    /// 2·11²·32·32·9 = 2,230,272, 2·6²·64·32·9 = 1,327,104 and 2·3²·64·64·9 = 663,552, together
+    /// 8,285,184; the fc 2·576·256 = 294,912; so 8,580,096 per stack through the extractor.
+    /// An acting step adds the gate 2·25·256 = 12,800, the LSTM 2·2·256·1024 = 1,048,576 and
+    /// the heads 2·(2·256·128 + 128·3 + 128) = 132,096: 9,773,568 at batch 1.
+    #[test]
+    fn flops_counted_by_hand() {
+        let f = Flops::of(&ModelConfig::paper(4));
+        assert_eq!(f.conv_forward, 8_285_184);
+        assert_eq!(
+            f.conv_backward,
+            4_064_256 + 2 * (2_230_272 + 1_327_104 + 663_552)
+        );
+        assert_eq!(f.conv_forward + f.fc, 8_580_096);
+        assert_eq!(f.step(1), 9_773_568);
+        assert_eq!(f.step(2), 12_800 + 2 * (9_773_568 - 12_800));
+    }
+}

@@ -1,0 +1,505 @@
+//! The whole conv block as one candle op on the CPU, with its own backward.
+//!
+//! Forward, per layer: im2col of the channels-last input (`[N·P, 9·C_in]`, columns ordered
+//! kernel row, kernel column, input channel), one gemm with the reordered kernel
+//! (`[9·C_in, C_out]`), per-sample per-channel normalisation over the P output positions,
+//! scale and shift, ReLU. The intermediate results the backward needs (im2col matrices,
+//! normalised values, inverse deviations, activations) are kept in the op. Backward, per layer
+//! from the last: ReLU mask, scale/shift gradients, the normalisation's backward, the kernel
+//! gradient as one gemm, and, for all but the first layer, the input gradient as one gemm and
+//! col2im. The observation gets no gradient: nothing needs it.
+//!
+//! The op's arguments are the `u8` stacks and all conv-block parameters concatenated in
+//! [`crate::Policy::params`] order (conv weight, norm scale, norm shift, per layer); its output
+//! is `[N, C·3·3]`, flattened channel-major like PyTorch.
+
+use std::sync::Mutex;
+
+use candle_core::{CpuStorage, CustomOp2, Layout, Result, Shape, Storage, Tensor};
+use gemm::Parallelism;
+use proto::{OBS_HEIGHT, OBS_WIDTH, STACK_BYTES, STACK_CHANNELS};
+
+use crate::conv::NORM_EPS;
+use crate::tensor_ops::f32_slice;
+
+/// One layer's geometry.
+#[derive(Debug, Clone, Copy)]
+struct Geometry {
+    side_in: usize,
+    side_out: usize,
+    c_in: usize,
+    c_out: usize,
+}
+
+impl Geometry {
+    fn positions(&self) -> usize {
+        self.side_out * self.side_out
+    }
+
+    fn k(&self) -> usize {
+        9 * self.c_in
+    }
+
+    /// Values of this layer in the packed parameters: kernel, scale, shift.
+    fn n_params(&self) -> usize {
+        self.c_out * self.k() + 2 * self.c_out
+    }
+}
+
+fn geometries(channels: &[usize; 4]) -> [Geometry; 4] {
+    let mut side = OBS_HEIGHT;
+    let mut c_in = STACK_CHANNELS;
+    channels.map(|c_out| {
+        let g = Geometry {
+            side_in: side,
+            side_out: (side - 1) / 2 + 1,
+            c_in,
+            c_out,
+        };
+        side = g.side_out;
+        c_in = c_out;
+        g
+    })
+}
+
+/// What one layer's forward keeps for the backward.
+struct LayerSaved {
+    cols: Vec<f32>,
+    xhat: Vec<f32>,
+    rstd: Vec<f32>,
+}
+
+/// What a forward pass keeps: per layer, and every activation (`acts[0]` the scaled input,
+/// `acts[l + 1]` the output of layer l, channels last).
+#[derive(Default)]
+struct Saved {
+    layers: Vec<LayerSaved>,
+    acts: Vec<Vec<f32>>,
+}
+
+/// The conv block op; one instance per forward pass, holding that pass's intermediates.
+pub struct ConvBlockOp {
+    layers: [Geometry; 4],
+    keep: bool,
+    saved: Mutex<Saved>,
+}
+
+impl ConvBlockOp {
+    /// The op for a block with these output channels; `keep` saves what a backward needs.
+    pub fn new(channels: &[usize; 4], keep: bool) -> ConvBlockOp {
+        ConvBlockOp {
+            layers: geometries(channels),
+            keep,
+            saved: Mutex::new(Saved::default()),
+        }
+    }
+
+    /// Values in the packed parameters the op expects.
+    pub fn n_params(&self) -> usize {
+        self.layers.iter().map(Geometry::n_params).sum()
+    }
+}
+
+fn parallelism() -> Parallelism {
+    match candle_core::utils::get_num_threads() {
+        0 | 1 => Parallelism::None,
+        n => Parallelism::Rayon(n),
+    }
+}
+
+/// A row-major or transposed view of a matrix: element (i, j) at `i·rs + j·cs`.
+#[derive(Clone, Copy)]
+struct View<'a> {
+    data: &'a [f32],
+    rs: isize,
+    cs: isize,
+}
+
+impl View<'_> {
+    fn row_major(data: &[f32], cols: usize) -> View<'_> {
+        View {
+            data,
+            rs: cols as isize,
+            cs: 1,
+        }
+    }
+
+    /// The transpose of a row-major matrix with `cols` columns.
+    fn transposed(data: &[f32], cols: usize) -> View<'_> {
+        View {
+            data,
+            rs: 1,
+            cs: cols as isize,
+        }
+    }
+}
+
+/// `dst[m, n] = a[m, k] · b[k, n]` (dst row-major, overwritten).
+fn matmul(dst: &mut [f32], m: usize, n: usize, k: usize, a: View, b: View) {
+    assert!(dst.len() >= m * n);
+    let last = |v: &View, rows: usize, cols: usize| {
+        (rows as isize - 1) * v.rs + (cols as isize - 1) * v.cs
+    };
+    assert!(last(&a, m, k) < a.data.len() as isize && last(&b, k, n) < b.data.len() as isize);
+    // SAFETY: the asserts above keep every index gemm computes from the shapes and strides
+    // inside the three slices; dst does not alias a or b (it is borrowed mutably).
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            dst.as_mut_ptr(),
+            1,
+            n as isize,
+            false,
+            a.data.as_ptr(),
+            a.cs,
+            a.rs,
+            b.data.as_ptr(),
+            b.cs,
+            b.rs,
+            0.0,
+            1.0,
+            false,
+            false,
+            false,
+            parallelism(),
+        );
+    }
+}
+
+/// im2col for a 3×3 stride-2 pad-1 conv: `input` `[N, S, S, C]` → `cols` `[N·P, 9·C]`.
+fn im2col(input: &[f32], n: usize, g: Geometry, cols: &mut [f32]) {
+    let (s, so, c) = (g.side_in, g.side_out, g.c_in);
+    let mut row = 0;
+    for sample in 0..n {
+        let image = &input[sample * s * s * c..(sample + 1) * s * s * c];
+        for oh in 0..so {
+            for ow in 0..so {
+                let dst = &mut cols[row * 9 * c..(row + 1) * 9 * c];
+                for kh in 0..3 {
+                    for kw in 0..3 {
+                        let chunk = &mut dst[(kh * 3 + kw) * c..(kh * 3 + kw + 1) * c];
+                        let (ih, iw) = ((2 * oh + kh) as isize - 1, (2 * ow + kw) as isize - 1);
+                        if ih < 0 || iw < 0 || ih as usize >= s || iw as usize >= s {
+                            chunk.fill(0.0);
+                        } else {
+                            let at = (ih as usize * s + iw as usize) * c;
+                            chunk.copy_from_slice(&image[at..at + c]);
+                        }
+                    }
+                }
+                row += 1;
+            }
+        }
+    }
+}
+
+/// The adjoint of [`im2col`]: adds `cols` `[N·P, 9·C]` back into `input` `[N, S, S, C]`.
+fn col2im(cols: &[f32], n: usize, g: Geometry, input: &mut [f32]) {
+    let (s, so, c) = (g.side_in, g.side_out, g.c_in);
+    input.fill(0.0);
+    let mut row = 0;
+    for sample in 0..n {
+        let image = &mut input[sample * s * s * c..(sample + 1) * s * s * c];
+        for oh in 0..so {
+            for ow in 0..so {
+                let src = &cols[row * 9 * c..(row + 1) * 9 * c];
+                for kh in 0..3 {
+                    for kw in 0..3 {
+                        let (ih, iw) = ((2 * oh + kh) as isize - 1, (2 * ow + kw) as isize - 1);
+                        if ih < 0 || iw < 0 || ih as usize >= s || iw as usize >= s {
+                            continue;
+                        }
+                        let at = (ih as usize * s + iw as usize) * c;
+                        let chunk = &src[(kh * 3 + kw) * c..(kh * 3 + kw + 1) * c];
+                        for (d, &v) in image[at..at + c].iter_mut().zip(chunk) {
+                            *d += v;
+                        }
+                    }
+                }
+                row += 1;
+            }
+        }
+    }
+}
+
+/// The kernel `[C_out, C_in, 3, 3]` as the gemm's right operand `[9·C_in, C_out]`.
+fn kernel_to_gemm(w: &[f32], g: Geometry) -> Vec<f32> {
+    let mut out = vec![0.0; g.k() * g.c_out];
+    for co in 0..g.c_out {
+        for ci in 0..g.c_in {
+            for k in 0..9 {
+                out[(k * g.c_in + ci) * g.c_out + co] = w[(co * g.c_in + ci) * 9 + k];
+            }
+        }
+    }
+    out
+}
+
+/// A kernel gradient `[9·C_in, C_out]` back in the parameter's layout `[C_out, C_in, 3, 3]`.
+fn gemm_to_kernel(d: &[f32], g: Geometry, out: &mut [f32]) {
+    for co in 0..g.c_out {
+        for ci in 0..g.c_in {
+            for k in 0..9 {
+                out[(co * g.c_in + ci) * 9 + k] = d[(k * g.c_in + ci) * g.c_out + co];
+            }
+        }
+    }
+}
+
+/// Per-sample, per-channel normalisation of `y` `[N·P, C]` in place (to x̂), returning the
+/// inverse standard deviations `[N, C]`.
+fn normalise(y: &mut [f32], n: usize, p: usize, c: usize) -> Vec<f32> {
+    let mut rstd = vec![0.0; n * c];
+    let mut mean = vec![0.0f32; c];
+    let mut var = vec![0.0f32; c];
+    for sample in 0..n {
+        let block = &mut y[sample * p * c..(sample + 1) * p * c];
+        mean.fill(0.0);
+        var.fill(0.0);
+        for row in block.chunks_exact(c) {
+            for (m, &v) in mean.iter_mut().zip(row) {
+                *m += v;
+            }
+        }
+        mean.iter_mut().for_each(|m| *m /= p as f32);
+        for row in block.chunks_exact(c) {
+            for ((s, &v), &m) in var.iter_mut().zip(row).zip(&mean) {
+                *s += (v - m) * (v - m);
+            }
+        }
+        let r = &mut rstd[sample * c..(sample + 1) * c];
+        for (r, &s) in r.iter_mut().zip(&var) {
+            *r = 1.0 / (s / p as f32 + NORM_EPS as f32).sqrt();
+        }
+        for row in block.chunks_exact_mut(c) {
+            for ((v, &m), &r) in row.iter_mut().zip(&mean).zip(r.iter()) {
+                *v = (*v - m) * r;
+            }
+        }
+    }
+    rstd
+}
+
+impl ConvBlockOp {
+    fn forward(&self, stacks: &[u8], params: &[f32], n: usize) -> Result<Vec<f32>> {
+        // The observation, scaled to [0, 1], channels last.
+        let plane = OBS_HEIGHT * OBS_WIDTH;
+        let mut x = vec![0.0f32; n * STACK_BYTES];
+        for sample in 0..n {
+            let src = &stacks[sample * STACK_BYTES..(sample + 1) * STACK_BYTES];
+            let dst = &mut x[sample * STACK_BYTES..(sample + 1) * STACK_BYTES];
+            for (pos, px) in dst.chunks_exact_mut(STACK_CHANNELS).enumerate() {
+                for (ch, v) in px.iter_mut().enumerate() {
+                    *v = f32::from(src[ch * plane + pos]) * (1.0 / 255.0);
+                }
+            }
+        }
+        let mut acts = vec![x];
+        let mut layers = Vec::with_capacity(4);
+        let mut offset = 0;
+        for g in self.layers {
+            let (p, k, c) = (g.positions(), g.k(), g.c_out);
+            let w = kernel_to_gemm(&params[offset..offset + c * k], g);
+            let gamma = &params[offset + c * k..offset + c * k + c];
+            let beta = &params[offset + c * k + c..offset + g.n_params()];
+            offset += g.n_params();
+            let mut cols = vec![0.0; n * p * k];
+            im2col(acts.last().expect("input"), n, g, &mut cols);
+            let mut xhat = vec![0.0; n * p * c];
+            matmul(
+                &mut xhat,
+                n * p,
+                c,
+                k,
+                View::row_major(&cols, k),
+                View::row_major(&w, c),
+            );
+            let rstd = normalise(&mut xhat, n, p, c);
+            let mut out = vec![0.0; n * p * c];
+            for (o_row, x_row) in out.chunks_exact_mut(c).zip(xhat.chunks_exact(c)) {
+                for (((o, &xh), &ga), &be) in o_row.iter_mut().zip(x_row).zip(gamma).zip(beta) {
+                    *o = (ga * xh + be).max(0.0);
+                }
+            }
+            acts.push(out);
+            if self.keep {
+                layers.push(LayerSaved { cols, xhat, rstd });
+            }
+        }
+        let x = acts.last().expect("output");
+        // Channels last [N, P, C] → PyTorch's flattening [N, C, P].
+        let last = self.layers[3];
+        let (p, c) = (last.positions(), last.c_out);
+        let mut flat = vec![0.0; n * p * c];
+        for sample in 0..n {
+            for pos in 0..p {
+                for ch in 0..c {
+                    flat[(sample * c + ch) * p + pos] = x[(sample * p + pos) * c + ch];
+                }
+            }
+        }
+        if self.keep {
+            *self.saved.lock().expect("conv block state poisoned") = Saved { layers, acts };
+        }
+        Ok(flat)
+    }
+
+    fn backward(&self, params: &[f32], grad_out: &[f32], n: usize) -> Result<Vec<f32>> {
+        let saved = self.saved.lock().expect("conv block state poisoned");
+        if saved.layers.len() != 4 {
+            candle_core::bail!("conv block: backward without a kept forward pass");
+        }
+        let last = self.layers[3];
+        let (p, c) = (last.positions(), last.c_out);
+        // PyTorch's flattening [N, C, P] → channels last [N, P, C].
+        let mut grad = vec![0.0; n * p * c];
+        for sample in 0..n {
+            for pos in 0..p {
+                for ch in 0..c {
+                    grad[(sample * p + pos) * c + ch] = grad_out[(sample * c + ch) * p + pos];
+                }
+            }
+        }
+        let mut grad_params = vec![0.0; self.n_params()];
+        let mut offsets = Vec::with_capacity(4);
+        let mut offset = 0;
+        for g in &self.layers {
+            offsets.push(offset);
+            offset += g.n_params();
+        }
+        for (l, g) in self.layers.iter().enumerate().rev() {
+            let s = &saved.layers[l];
+            let out = &saved.acts[l + 1];
+            let (p, k, c) = (g.positions(), g.k(), g.c_out);
+            let offset = offsets[l];
+            let gamma = &params[offset + c * k..offset + c * k + c];
+            let (d_kernel, rest) = grad_params[offset..offset + g.n_params()].split_at_mut(c * k);
+            let (d_gamma, d_beta) = rest.split_at_mut(c);
+            // Through ReLU, scale and shift: dz, then dγ, dβ and dx̂ = dz·γ (in place).
+            for ((d_row, o_row), x_row) in grad
+                .chunks_exact_mut(c)
+                .zip(out.chunks_exact(c))
+                .zip(s.xhat.chunks_exact(c))
+            {
+                for ch in 0..c {
+                    let dz = if o_row[ch] > 0.0 { d_row[ch] } else { 0.0 };
+                    d_gamma[ch] += dz * x_row[ch];
+                    d_beta[ch] += dz;
+                    d_row[ch] = dz * gamma[ch];
+                }
+            }
+            // Through the normalisation, per sample and channel:
+            // dy = rstd·(dx̂ − mean(dx̂) − x̂·mean(dx̂·x̂)).
+            let mut mean_d = vec![0.0f32; c];
+            let mut mean_dx = vec![0.0f32; c];
+            for sample in 0..n {
+                let range = sample * p * c..(sample + 1) * p * c;
+                let (d_block, x_block) = (&mut grad[range.clone()], &s.xhat[range]);
+                mean_d.fill(0.0);
+                mean_dx.fill(0.0);
+                for (d_row, x_row) in d_block.chunks_exact(c).zip(x_block.chunks_exact(c)) {
+                    for ch in 0..c {
+                        mean_d[ch] += d_row[ch];
+                        mean_dx[ch] += d_row[ch] * x_row[ch];
+                    }
+                }
+                let inv_p = 1.0 / p as f32;
+                let rstd = &s.rstd[sample * c..(sample + 1) * c];
+                for (d_row, x_row) in d_block.chunks_exact_mut(c).zip(x_block.chunks_exact(c)) {
+                    for ch in 0..c {
+                        d_row[ch] = rstd[ch]
+                            * (d_row[ch] - mean_d[ch] * inv_p - x_row[ch] * mean_dx[ch] * inv_p);
+                    }
+                }
+            }
+            // Kernel gradient: colsᵀ · dy, [K, N·P] · [N·P, C].
+            let mut d_w = vec![0.0; k * c];
+            matmul(
+                &mut d_w,
+                k,
+                c,
+                n * p,
+                View::transposed(&s.cols, k),
+                View::row_major(&grad, c),
+            );
+            gemm_to_kernel(&d_w, *g, d_kernel);
+            if l == 0 {
+                break;
+            }
+            // Input gradient: dy · Wᵀ, [N·P, C] · [C, K], then col2im.
+            let w = kernel_to_gemm(&params[offset..offset + c * k], *g);
+            let mut d_cols = vec![0.0; n * p * k];
+            matmul(
+                &mut d_cols,
+                n * p,
+                k,
+                c,
+                View::row_major(&grad, c),
+                View::transposed(&w, c),
+            );
+            let mut d_input = vec![0.0; n * g.side_in * g.side_in * g.c_in];
+            col2im(&d_cols, n, *g, &mut d_input);
+            grad = d_input;
+        }
+        Ok(grad_params)
+    }
+}
+
+impl CustomOp2 for ConvBlockOp {
+    fn name(&self) -> &'static str {
+        "conv-block"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let CpuStorage::U8(stacks) = s1 else {
+            candle_core::bail!("conv block: the stacks must be u8");
+        };
+        let Some((start, end)) = l1.contiguous_offsets() else {
+            candle_core::bail!("conv block: the stacks must be contiguous");
+        };
+        let n = l1.dims()[0];
+        let params = f32_slice(s2, l2)?;
+        if params.len() != self.n_params() || end - start != n * STACK_BYTES {
+            candle_core::bail!(
+                "conv block: {} parameters for {} and stacks {:?}",
+                params.len(),
+                self.n_params(),
+                l1.dims()
+            );
+        }
+        let flat = self.forward(&stacks[start..end], params, n)?;
+        let last = self.layers[3];
+        let shape = Shape::from((n, last.c_out * last.positions()));
+        Ok((CpuStorage::F32(flat), shape))
+    }
+
+    fn bwd(
+        &self,
+        stacks: &Tensor,
+        params: &Tensor,
+        _res: &Tensor,
+        grad_res: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>)> {
+        let n = stacks.dim(0)?;
+        let grad_res = grad_res.contiguous()?;
+        let params_c = params.contiguous()?;
+        let (gs, gl) = grad_res.storage_and_layout();
+        let (ps, pl) = params_c.storage_and_layout();
+        let (Storage::Cpu(gs), Storage::Cpu(ps)) = (&*gs, &*ps) else {
+            candle_core::bail!("conv block: backward on a non-CPU device");
+        };
+        let grad = self.backward(f32_slice(ps, pl)?, f32_slice(gs, gl)?, n)?;
+        Ok((
+            None,
+            Some(Tensor::from_vec(grad, params.shape(), params.device())?),
+        ))
+    }
+}
