@@ -182,7 +182,11 @@ fn measure(args: &BenchArgs, prefix: &str, dir: &std::path::Path) -> Result<()> 
     // second, while batches are requested for `--busy-secs`.
     let log_path = dir.join("daemon2.log");
     // What the first daemon published last is no news of the second.
-    while querying.receive().map_err(|e| anyhow::anyhow!("{e:?}"))?.is_some() {}
+    while querying
+        .receive()
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?
+        .is_some()
+    {}
     let started = Instant::now();
     let child = Command::new(std::env::current_exe()?)
         .args(["run", "--prefix", prefix, "--run-dir"])

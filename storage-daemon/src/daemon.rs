@@ -4,7 +4,7 @@
 //! for them), then the goal states and episode results the actors sent (a bounded number per
 //! pass, so a burst cannot delay a request by more than a few milliseconds), then, when due,
 //! publish the querying distribution (every 20 ms), a report (`storage.csv` and a log line) and
-//! a snapshot (by a forked child, see [`SnapshotWriter`]). SIGINT or SIGTERM ends the loop; the
+//! a snapshot (by a forked child, see [`SnapshotWriter`]), and every 30 s the figures. SIGINT or SIGTERM ends the loop; the
 //! final snapshot is written in place before exit.
 
 use std::fs::{File, OpenOptions};
@@ -30,10 +30,11 @@ use crate::storage::Entry;
 pub const CONFIG_FILE: &str = "storage-daemon.json";
 /// Its metrics file.
 pub const CSV_FILE: &str = "storage.csv";
-const CSV_HEADER: &str = "unix_time,learner_updates,goal_states,target,name,stored,storage_share,\
+pub(crate) const CSV_HEADER: &str = "unix_time,learner_updates,goal_states,target,name,stored,storage_share,\
                           sampling_ratio,querying_ratio,richness,success_rate,focused";
 
 const PUBLISH_EVERY: Duration = Duration::from_millis(20);
+const FIGURES_EVERY: Duration = Duration::from_secs(30);
 const CYCLE: Duration = Duration::from_micros(200);
 /// Goal states and results taken per pass before requests are looked at again.
 const INGEST_PER_PASS: usize = 64;
@@ -161,6 +162,7 @@ pub fn run(options: Options) -> Result<()> {
     let mut last_snapshot = Instant::now();
     let mut changed = false;
     let mut writer = SnapshotWriter::default();
+    let mut last_figures = Instant::now();
     let mut was_warming = state.warming_up();
     let mut served = 0u64;
     let mut served_since = 0u64;
@@ -288,6 +290,12 @@ pub fn run(options: Options) -> Result<()> {
             served_since = 0;
             last_report = Instant::now();
         }
+        if last_figures.elapsed() >= FIGURES_EVERY {
+            if let Err(e) = crate::figures::draw_all(&run_dir) {
+                warn!("cannot draw the figures: {e:#}");
+            }
+            last_figures = Instant::now();
+        }
         writer.poll(&run_dir);
         if changed
             && !writer.busy()
@@ -303,6 +311,7 @@ pub fn run(options: Options) -> Result<()> {
     report(&state, &mut csv, 0.0)?;
     writer.abandon(&run_dir);
     write_snapshot(&state, &run_dir, "final snapshot")?;
+    crate::figures::draw_all(&run_dir)?;
     info!("stopped after serving {served} SupCon batches");
     Ok(())
 }

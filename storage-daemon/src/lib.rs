@@ -10,13 +10,17 @@
 //! - [`snapshot`]: that state on disk;
 //! - [`config`]: methods, presets and the checked configuration;
 //! - [`daemon`]: the process over iceoryx2; [`client`]: how others ask it for batches;
-//! - [`inspect`] and [`bench`]: the commands of the same names.
+//! - [`inspect`] and [`bench`]: the commands of the same names;
+//! - [`figures`]: a run's PNG figures, drawn by [`plot`] with the pixel [`font`].
 
 pub mod bench;
 pub mod client;
 pub mod config;
 pub mod daemon;
+pub mod figures;
+pub mod font;
 pub mod inspect;
+pub mod plot;
 pub mod rules;
 pub mod snapshot;
 pub mod state;

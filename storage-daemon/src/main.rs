@@ -29,6 +29,11 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Draw the figures of a run directory into its plots/ folder.
+    Plot {
+        /// The run directory.
+        run_dir: PathBuf,
+    },
     /// Remove the shared-memory files a run left behind (only when none of its processes
     /// is alive).
     Cleanup {
@@ -159,6 +164,11 @@ fn main() -> ExitCode {
             Ok(config) => run(args, config),
         },
         Command::Inspect { run_dir, json } => inspect::print(&run_dir, json),
+        Command::Plot { run_dir } => storage_daemon::figures::draw_all(&run_dir).map(|files| {
+            for f in files {
+                println!("{}", f.display());
+            }
+        }),
         Command::Cleanup { prefix } => proto::services::remove_stale_files(&prefix)
             .with_context(|| format!("cannot remove the files of run {prefix}"))
             .map(|n| println!("removed {n} shared-memory entries of run {prefix}")),

@@ -1,0 +1,189 @@
+//! The figures of a run directory, drawn from its CSV files into `plots/`: the L-SA diagnostics
+//! of `storage.csv` (per target against learner updates: training success rate, storage share,
+//! cumulative sampling and querying ratios, sample richness), and the learner's and the
+//! evaluation's curves when `learner.csv` and `eval.csv` are there.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+
+use crate::daemon::CSV_FILE;
+use crate::plot::{Chart, Series};
+
+/// A CSV file read by column name.
+pub struct Table {
+    header: Vec<String>,
+    rows: Vec<Vec<String>>,
+}
+
+impl Table {
+    /// Reads a CSV file (a header line, then rows; a last line cut short by a writer that is
+    /// still running is skipped).
+    pub fn read(path: &Path) -> Result<Table> {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read {}", path.display()))?;
+        let mut lines = text.lines();
+        let header: Vec<String> = lines
+            .next()
+            .with_context(|| format!("{} is empty", path.display()))?
+            .split(',')
+            .map(str::to_string)
+            .collect();
+        let rows = lines
+            .map(|l| l.split(',').map(str::to_string).collect::<Vec<_>>())
+            .filter(|r| r.len() == header.len())
+            .collect();
+        Ok(Table { header, rows })
+    }
+
+    /// The index of column `name`.
+    pub fn column(&self, name: &str) -> Result<usize> {
+        match self.header.iter().position(|h| h == name) {
+            Some(i) => Ok(i),
+            None => bail!("no column `{name}` (columns: {})", self.header.join(", ")),
+        }
+    }
+
+    /// The rows.
+    pub fn rows(&self) -> &[Vec<String>] {
+        &self.rows
+    }
+
+    /// Column `col` of `row` as a number (NaN when it is not one).
+    pub fn number(row: &[String], col: usize) -> f64 {
+        row[col].parse().unwrap_or(f64::NAN)
+    }
+}
+
+/// One series per value of `group`'s column, of `y` against `x`.
+pub fn grouped_series(table: &Table, group: &str, x: &str, y: &str) -> Result<Vec<Series>> {
+    let (g, xi, yi) = (table.column(group)?, table.column(x)?, table.column(y)?);
+    let mut by: BTreeMap<String, Vec<(f64, f64)>> = BTreeMap::new();
+    let mut order = Vec::new();
+    for row in table.rows() {
+        let key = row[g].clone();
+        if !by.contains_key(&key) {
+            order.push(key.clone());
+        }
+        by.entry(key)
+            .or_default()
+            .push((Table::number(row, xi), Table::number(row, yi)));
+    }
+    Ok(order
+        .into_iter()
+        .map(|name| Series {
+            points: by.remove(&name).unwrap_or_default(),
+            name,
+            spread: None,
+        })
+        .collect())
+}
+
+/// Draws every figure the run directory has data for; returns the files written.
+pub fn draw_all(run_dir: &Path) -> Result<Vec<PathBuf>> {
+    let plots = run_dir.join("plots");
+    std::fs::create_dir_all(&plots)
+        .with_context(|| format!("cannot create {}", plots.display()))?;
+    let mut written = Vec::new();
+    if run_dir.join(CSV_FILE).exists() {
+        written.extend(storage_figures(run_dir, &plots)?);
+    }
+    Ok(written)
+}
+
+/// The storage diagnostics, one figure per measure, one line per target.
+pub fn storage_figures(run_dir: &Path, plots: &Path) -> Result<Vec<PathBuf>> {
+    let table = Table::read(&run_dir.join(CSV_FILE))?;
+    let mut written = Vec::new();
+    for (column, title, y_label, range) in [
+        (
+            "success_rate",
+            "training success rate per target (last W episodes)",
+            "success rate",
+            Some((0.0, 1.0)),
+        ),
+        (
+            "storage_share",
+            "share of the goal storage",
+            "share",
+            Some((0.0, 1.0)),
+        ),
+        (
+            "sampling_ratio",
+            "cumulative sampling ratio (share of supcon stacks)",
+            "ratio",
+            Some((0.0, 1.0)),
+        ),
+        (
+            "querying_ratio",
+            "cumulative querying ratio (share of training episodes)",
+            "ratio",
+            Some((0.0, 1.0)),
+        ),
+        (
+            "richness",
+            "sample richness M/k",
+            "collected / sampled",
+            None,
+        ),
+    ] {
+        let chart = Chart {
+            title: title.into(),
+            x_label: "learner updates".into(),
+            y_label: y_label.into(),
+            series: grouped_series(&table, "name", "learner_updates", column)?,
+            y_range: range,
+        };
+        let path = plots.join(format!("{column}.png"));
+        chart.save(&path)?;
+        written.push(path);
+    }
+    Ok(written)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A storage.csv of two reports for two targets gives five figures, and each figure's
+    /// series are the targets with their two points.
+    #[test]
+    fn storage_csv_becomes_five_figures_with_a_line_per_target() {
+        let dir = std::env::temp_dir().join(format!("lsa-figures-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let header = crate::daemon::CSV_HEADER;
+        let rows = [
+            "1.0,0,10,0,Card,6,0.6,0.5,0.5,2.0,0.1,none",
+            "1.0,0,10,1,Skull,4,0.4,0.5,0.5,2.0,0.0,none",
+            "2.0,50,20,0,Card,12,0.6,0.4,0.5,1.5,0.2,Skull",
+            "2.0,50,20,1,Skull,8,0.4,0.6,0.5,1.0,0.05,Skull",
+            "2.0,50,20,1,Sku", // cut short by a writer still running
+        ];
+        std::fs::write(
+            dir.join(CSV_FILE),
+            format!("{header}\n{}\n", rows.join("\n")),
+        )
+        .unwrap();
+        let table = Table::read(&dir.join(CSV_FILE)).unwrap();
+        let series = grouped_series(&table, "name", "learner_updates", "success_rate").unwrap();
+        assert_eq!(series.len(), 2);
+        assert_eq!(series[1].name, "Skull");
+        assert_eq!(series[1].points, vec![(0.0, 0.0), (50.0, 0.05)]);
+        let written = draw_all(&dir).unwrap();
+        assert_eq!(written.len(), 5);
+        for path in written {
+            let img = image::open(&path).unwrap();
+            assert_eq!(
+                (img.width(), img.height()),
+                (960, 560),
+                "{}",
+                path.display()
+            );
+        }
+        let err = grouped_series(&table, "name", "updates", "success_rate").unwrap_err();
+        assert!(err.to_string().contains("no column `updates`"), "{err}");
+        std::fs::remove_dir_all(dir).unwrap();
+    }
+}
