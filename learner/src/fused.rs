@@ -16,10 +16,10 @@
 use std::sync::Mutex;
 
 use candle_core::{CpuStorage, CustomOp2, Layout, Result, Shape, Storage, Tensor};
-use gemm::Parallelism;
 use proto::{OBS_HEIGHT, OBS_WIDTH, STACK_BYTES, STACK_CHANNELS};
 
 use crate::conv::NORM_EPS;
+use crate::kernels::{View, for_samples, give, matmul, take};
 use crate::tensor_ops::f32_slice;
 
 /// One layer's geometry.
@@ -100,125 +100,64 @@ impl ConvBlockOp {
     }
 }
 
-fn parallelism() -> Parallelism {
-    match candle_core::utils::get_num_threads() {
-        0 | 1 => Parallelism::None,
-        n => Parallelism::Rayon(n),
-    }
-}
-
-/// A row-major or transposed view of a matrix: element (i, j) at `i·rs + j·cs`.
-#[derive(Clone, Copy)]
-struct View<'a> {
-    data: &'a [f32],
-    rs: isize,
-    cs: isize,
-}
-
-impl View<'_> {
-    fn row_major(data: &[f32], cols: usize) -> View<'_> {
-        View {
-            data,
-            rs: cols as isize,
-            cs: 1,
-        }
-    }
-
-    /// The transpose of a row-major matrix with `cols` columns.
-    fn transposed(data: &[f32], cols: usize) -> View<'_> {
-        View {
-            data,
-            rs: 1,
-            cs: cols as isize,
-        }
-    }
-}
-
-/// `dst[m, n] = a[m, k] · b[k, n]` (dst row-major, overwritten).
-fn matmul(dst: &mut [f32], m: usize, n: usize, k: usize, a: View, b: View) {
-    assert!(dst.len() >= m * n);
-    let last = |v: &View, rows: usize, cols: usize| {
-        (rows as isize - 1) * v.rs + (cols as isize - 1) * v.cs
-    };
-    assert!(last(&a, m, k) < a.data.len() as isize && last(&b, k, n) < b.data.len() as isize);
-    // SAFETY: the asserts above keep every index gemm computes from the shapes and strides
-    // inside the three slices; dst does not alias a or b (it is borrowed mutably).
-    unsafe {
-        gemm::gemm(
-            m,
-            n,
-            k,
-            dst.as_mut_ptr(),
-            1,
-            n as isize,
-            false,
-            a.data.as_ptr(),
-            a.cs,
-            a.rs,
-            b.data.as_ptr(),
-            b.cs,
-            b.rs,
-            0.0,
-            1.0,
-            false,
-            false,
-            false,
-            parallelism(),
-        );
-    }
-}
-
-/// im2col for a 3×3 stride-2 pad-1 conv: `input` `[N, S, S, C]` → `cols` `[N·P, 9·C]`.
-fn im2col(input: &[f32], n: usize, g: Geometry, cols: &mut [f32]) {
+/// im2col of one sample for a 3×3 stride-2 pad-1 conv: `image` `[S, S, C]` → `cols`
+/// `[P, 9·C]`. For a given kernel row the three kernel columns read three neighbouring input
+/// pixels, so each kernel row is one contiguous copy of 3·C values away from the border.
+fn im2col(image: &[f32], g: Geometry, cols: &mut [f32]) {
     let (s, so, c) = (g.side_in, g.side_out, g.c_in);
-    let mut row = 0;
-    for sample in 0..n {
-        let image = &input[sample * s * s * c..(sample + 1) * s * s * c];
-        for oh in 0..so {
-            for ow in 0..so {
-                let dst = &mut cols[row * 9 * c..(row + 1) * 9 * c];
-                for kh in 0..3 {
-                    for kw in 0..3 {
-                        let chunk = &mut dst[(kh * 3 + kw) * c..(kh * 3 + kw + 1) * c];
-                        let (ih, iw) = ((2 * oh + kh) as isize - 1, (2 * ow + kw) as isize - 1);
-                        if ih < 0 || iw < 0 || ih as usize >= s || iw as usize >= s {
-                            chunk.fill(0.0);
-                        } else {
-                            let at = (ih as usize * s + iw as usize) * c;
-                            chunk.copy_from_slice(&image[at..at + c]);
-                        }
-                    }
+    for (row, dst) in cols.chunks_exact_mut(9 * c).enumerate() {
+        let (oh, ow) = (row / so, row % so);
+        for (kh, seg) in dst.chunks_exact_mut(3 * c).enumerate() {
+            let ih = (2 * oh + kh).wrapping_sub(1);
+            if ih >= s {
+                seg.fill(0.0);
+                continue;
+            }
+            let line = &image[ih * s * c..(ih + 1) * s * c];
+            let iw0 = (2 * ow).wrapping_sub(1);
+            if iw0 < s && iw0 + 2 < s {
+                seg.copy_from_slice(&line[iw0 * c..(iw0 + 3) * c]);
+                continue;
+            }
+            for (kw, chunk) in seg.chunks_exact_mut(c).enumerate() {
+                let iw = (2 * ow + kw).wrapping_sub(1);
+                if iw < s {
+                    chunk.copy_from_slice(&line[iw * c..(iw + 1) * c]);
+                } else {
+                    chunk.fill(0.0);
                 }
-                row += 1;
             }
         }
     }
 }
 
-/// The adjoint of [`im2col`]: adds `cols` `[N·P, 9·C]` back into `input` `[N, S, S, C]`.
-fn col2im(cols: &[f32], n: usize, g: Geometry, input: &mut [f32]) {
+/// The adjoint of [`im2col`] for one sample: `image` `[S, S, C]` = the sum of `cols`
+/// `[P, 9·C]` over the positions each value was copied to.
+fn col2im(cols: &[f32], g: Geometry, image: &mut [f32]) {
     let (s, so, c) = (g.side_in, g.side_out, g.c_in);
-    input.fill(0.0);
-    let mut row = 0;
-    for sample in 0..n {
-        let image = &mut input[sample * s * s * c..(sample + 1) * s * s * c];
-        for oh in 0..so {
-            for ow in 0..so {
-                let src = &cols[row * 9 * c..(row + 1) * 9 * c];
-                for kh in 0..3 {
-                    for kw in 0..3 {
-                        let (ih, iw) = ((2 * oh + kh) as isize - 1, (2 * ow + kw) as isize - 1);
-                        if ih < 0 || iw < 0 || ih as usize >= s || iw as usize >= s {
-                            continue;
-                        }
-                        let at = (ih as usize * s + iw as usize) * c;
-                        let chunk = &src[(kh * 3 + kw) * c..(kh * 3 + kw + 1) * c];
-                        for (d, &v) in image[at..at + c].iter_mut().zip(chunk) {
-                            *d += v;
-                        }
+    image.fill(0.0);
+    for (row, src) in cols.chunks_exact(9 * c).enumerate() {
+        let (oh, ow) = (row / so, row % so);
+        for (kh, seg) in src.chunks_exact(3 * c).enumerate() {
+            let ih = (2 * oh + kh).wrapping_sub(1);
+            if ih >= s {
+                continue;
+            }
+            let line = &mut image[ih * s * c..(ih + 1) * s * c];
+            let iw0 = (2 * ow).wrapping_sub(1);
+            if iw0 < s && iw0 + 2 < s {
+                for (d, &v) in line[iw0 * c..(iw0 + 3) * c].iter_mut().zip(seg) {
+                    *d += v;
+                }
+                continue;
+            }
+            for (kw, chunk) in seg.chunks_exact(c).enumerate() {
+                let iw = (2 * ow + kw).wrapping_sub(1);
+                if iw < s {
+                    for (d, &v) in line[iw * c..(iw + 1) * c].iter_mut().zip(chunk) {
+                        *d += v;
                     }
                 }
-                row += 1;
             }
         }
     }
@@ -286,10 +225,11 @@ impl ConvBlockOp {
     fn forward(&self, stacks: &[u8], params: &[f32], n: usize) -> Result<Vec<f32>> {
         // The observation, scaled to [0, 1], channels last.
         let plane = OBS_HEIGHT * OBS_WIDTH;
-        let mut x = vec![0.0f32; n * STACK_BYTES];
-        for sample in 0..n {
-            let src = &stacks[sample * STACK_BYTES..(sample + 1) * STACK_BYTES];
-            let dst = &mut x[sample * STACK_BYTES..(sample + 1) * STACK_BYTES];
+        let mut x = take(n * STACK_BYTES);
+        for (src, dst) in stacks
+            .chunks_exact(STACK_BYTES)
+            .zip(x.chunks_exact_mut(STACK_BYTES))
+        {
             for (pos, px) in dst.chunks_exact_mut(STACK_CHANNELS).enumerate() {
                 for (ch, v) in px.iter_mut().enumerate() {
                     *v = f32::from(src[ch * plane + pos]) * (1.0 / 255.0);
@@ -305,9 +245,13 @@ impl ConvBlockOp {
             let gamma = &params[offset + c * k..offset + c * k + c];
             let beta = &params[offset + c * k + c..offset + g.n_params()];
             offset += g.n_params();
-            let mut cols = vec![0.0; n * p * k];
-            im2col(acts.last().expect("input"), n, g, &mut cols);
-            let mut xhat = vec![0.0; n * p * c];
+            let mut cols = take(n * p * k);
+            let input = acts.last().expect("input");
+            let image_len = g.side_in * g.side_in * g.c_in;
+            for_samples(&mut cols, p * k, |i, chunk| {
+                im2col(&input[i * image_len..(i + 1) * image_len], g, chunk)
+            });
+            let mut xhat = take(n * p * c);
             matmul(
                 &mut xhat,
                 n * p,
@@ -317,31 +261,32 @@ impl ConvBlockOp {
                 View::row_major(&w, c),
             );
             let rstd = normalise(&mut xhat, n, p, c);
-            let mut out = vec![0.0; n * p * c];
+            let mut out = take(n * p * c);
             for (o_row, x_row) in out.chunks_exact_mut(c).zip(xhat.chunks_exact(c)) {
                 for (((o, &xh), &ga), &be) in o_row.iter_mut().zip(x_row).zip(gamma).zip(beta) {
                     *o = (ga * xh + be).max(0.0);
                 }
             }
             acts.push(out);
-            if self.keep {
-                layers.push(LayerSaved { cols, xhat, rstd });
-            }
+            layers.push(LayerSaved { cols, xhat, rstd });
         }
-        let x = acts.last().expect("output");
         // Channels last [N, P, C] → PyTorch's flattening [N, C, P].
+        let x = acts.last().expect("output");
         let last = self.layers[3];
         let (p, c) = (last.positions(), last.c_out);
         let mut flat = vec![0.0; n * p * c];
-        for sample in 0..n {
-            for pos in 0..p {
-                for ch in 0..c {
-                    flat[(sample * c + ch) * p + pos] = x[(sample * p + pos) * c + ch];
+        for (dst, src) in flat.chunks_exact_mut(p * c).zip(x.chunks_exact(p * c)) {
+            for (pos, px) in src.chunks_exact(c).enumerate() {
+                for (ch, &v) in px.iter().enumerate() {
+                    dst[ch * p + pos] = v;
                 }
             }
         }
+        let saved = Saved { layers, acts };
         if self.keep {
-            *self.saved.lock().expect("conv block state poisoned") = Saved { layers, acts };
+            *self.saved.lock().expect("conv block state poisoned") = saved;
+        } else {
+            saved.recycle();
         }
         Ok(flat)
     }
@@ -354,19 +299,22 @@ impl ConvBlockOp {
         let last = self.layers[3];
         let (p, c) = (last.positions(), last.c_out);
         // PyTorch's flattening [N, C, P] → channels last [N, P, C].
-        let mut grad = vec![0.0; n * p * c];
-        for sample in 0..n {
-            for pos in 0..p {
-                for ch in 0..c {
-                    grad[(sample * p + pos) * c + ch] = grad_out[(sample * c + ch) * p + pos];
+        let mut grad = take(n * p * c);
+        for (dst, src) in grad
+            .chunks_exact_mut(p * c)
+            .zip(grad_out.chunks_exact(p * c))
+        {
+            for (pos, px) in dst.chunks_exact_mut(c).enumerate() {
+                for (ch, v) in px.iter_mut().enumerate() {
+                    *v = src[ch * p + pos];
                 }
             }
         }
         let mut grad_params = vec![0.0; self.n_params()];
-        let mut offsets = Vec::with_capacity(4);
+        let mut offsets = [0; 4];
         let mut offset = 0;
-        for g in &self.layers {
-            offsets.push(offset);
+        for (o, g) in offsets.iter_mut().zip(&self.layers) {
+            *o = offset;
             offset += g.n_params();
         }
         for (l, g) in self.layers.iter().enumerate().rev() {
@@ -383,34 +331,54 @@ impl ConvBlockOp {
                 .zip(out.chunks_exact(c))
                 .zip(s.xhat.chunks_exact(c))
             {
-                for ch in 0..c {
-                    let dz = if o_row[ch] > 0.0 { d_row[ch] } else { 0.0 };
-                    d_gamma[ch] += dz * x_row[ch];
-                    d_beta[ch] += dz;
-                    d_row[ch] = dz * gamma[ch];
+                for (((((d, &o), &xh), dg), db), &ga) in d_row
+                    .iter_mut()
+                    .zip(o_row)
+                    .zip(x_row)
+                    .zip(d_gamma.iter_mut())
+                    .zip(d_beta.iter_mut())
+                    .zip(gamma)
+                {
+                    let dz = if o > 0.0 { *d } else { 0.0 };
+                    *dg += dz * xh;
+                    *db += dz;
+                    *d = dz * ga;
                 }
             }
             // Through the normalisation, per sample and channel:
             // dy = rstd·(dx̂ − mean(dx̂) − x̂·mean(dx̂·x̂)).
             let mut mean_d = vec![0.0f32; c];
             let mut mean_dx = vec![0.0f32; c];
-            for sample in 0..n {
-                let range = sample * p * c..(sample + 1) * p * c;
-                let (d_block, x_block) = (&mut grad[range.clone()], &s.xhat[range]);
+            let inv_p = 1.0 / p as f32;
+            for ((d_block, x_block), rstd) in grad
+                .chunks_exact_mut(p * c)
+                .zip(s.xhat.chunks_exact(p * c))
+                .zip(s.rstd.chunks_exact(c))
+            {
                 mean_d.fill(0.0);
                 mean_dx.fill(0.0);
                 for (d_row, x_row) in d_block.chunks_exact(c).zip(x_block.chunks_exact(c)) {
-                    for ch in 0..c {
-                        mean_d[ch] += d_row[ch];
-                        mean_dx[ch] += d_row[ch] * x_row[ch];
+                    for (((md, mdx), &d), &xh) in mean_d
+                        .iter_mut()
+                        .zip(mean_dx.iter_mut())
+                        .zip(d_row)
+                        .zip(x_row)
+                    {
+                        *md += d;
+                        *mdx += d * xh;
                     }
                 }
-                let inv_p = 1.0 / p as f32;
-                let rstd = &s.rstd[sample * c..(sample + 1) * c];
+                mean_d.iter_mut().for_each(|m| *m *= inv_p);
+                mean_dx.iter_mut().for_each(|m| *m *= inv_p);
                 for (d_row, x_row) in d_block.chunks_exact_mut(c).zip(x_block.chunks_exact(c)) {
-                    for ch in 0..c {
-                        d_row[ch] = rstd[ch]
-                            * (d_row[ch] - mean_d[ch] * inv_p - x_row[ch] * mean_dx[ch] * inv_p);
+                    for ((((d, &xh), &r), &md), &mdx) in d_row
+                        .iter_mut()
+                        .zip(x_row)
+                        .zip(rstd)
+                        .zip(&mean_d)
+                        .zip(&mean_dx)
+                    {
+                        *d = r * (*d - md - xh * mdx);
                     }
                 }
             }
@@ -430,7 +398,7 @@ impl ConvBlockOp {
             }
             // Input gradient: dy · Wᵀ, [N·P, C] · [C, K], then col2im.
             let w = kernel_to_gemm(&params[offset..offset + c * k], *g);
-            let mut d_cols = vec![0.0; n * p * k];
+            let mut d_cols = take(n * p * k);
             matmul(
                 &mut d_cols,
                 n * p,
@@ -439,11 +407,34 @@ impl ConvBlockOp {
                 View::row_major(&grad, c),
                 View::transposed(&w, c),
             );
-            let mut d_input = vec![0.0; n * g.side_in * g.side_in * g.c_in];
-            col2im(&d_cols, n, *g, &mut d_input);
-            grad = d_input;
+            let mut d_input = take(n * g.side_in * g.side_in * g.c_in);
+            for_samples(&mut d_input, g.side_in * g.side_in * g.c_in, |i, image| {
+                col2im(&d_cols[i * p * k..(i + 1) * p * k], *g, image)
+            });
+            give(d_cols);
+            give(std::mem::replace(&mut grad, d_input));
         }
+        give(grad);
         Ok(grad_params)
+    }
+}
+
+impl Saved {
+    /// Hands every buffer back to the pool.
+    fn recycle(self) {
+        for layer in self.layers {
+            give(layer.cols);
+            give(layer.xhat);
+            give(layer.rstd);
+        }
+        self.acts.into_iter().for_each(give);
+    }
+}
+
+impl Drop for ConvBlockOp {
+    fn drop(&mut self) {
+        let saved = std::mem::take(self.saved.get_mut().expect("conv block state poisoned"));
+        saved.recycle();
     }
 }
 

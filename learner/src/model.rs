@@ -16,6 +16,7 @@ use candle_nn::{Init, Linear, VarBuilder};
 use proto::{NUM_ACTIONS, OBS_HEIGHT, STACK_CHANNELS};
 
 use crate::conv::{ConvLayer, conv_block};
+use crate::lstm::LstmSequenceOp;
 
 /// Output channels of the four conv layers.
 pub const CONV_CHANNELS: [usize; 4] = [32, 32, 64, 64];
@@ -339,13 +340,27 @@ impl Policy {
             .features(stacks)?
             .broadcast_mul(&self.gate(&instructions)?)?;
         let x_gates = self.input_gates(&x)?;
-        let mut state = state.clone();
-        let mut hs = Vec::with_capacity(steps);
-        for t in 0..steps {
-            state = self.lstm_step(&x_gates.narrow(0, t, 1)?, &state)?;
-            hs.push(state.h.clone());
-        }
-        let (logits, values) = self.heads(&Tensor::cat(&hs, 0)?)?;
+        let (hs, state) = if stacks.device().is_cpu() && steps > 0 {
+            // The whole unrolled cell as one op (crate::lstm), its weight gradient one gemm.
+            let n = self.config.lstm;
+            let start = Tensor::cat(&[&state.h, &state.c], 0)?;
+            let out = x_gates.apply_op3(&self.w_hh, &start, LstmSequenceOp::default())?;
+            let last = out.narrow(0, steps - 1, 1)?;
+            let state = LstmState {
+                h: last.narrow(1, 0, n)?,
+                c: last.narrow(1, n, n)?,
+            };
+            (out.narrow(1, 0, n)?, state)
+        } else {
+            let mut state = state.clone();
+            let mut hs = Vec::with_capacity(steps);
+            for t in 0..steps {
+                state = self.lstm_step(&x_gates.narrow(0, t, 1)?, &state)?;
+                hs.push(state.h.clone());
+            }
+            (Tensor::cat(&hs, 0)?, state)
+        };
+        let (logits, values) = self.heads(&hs)?;
         Ok(EpisodeOutput {
             logits,
             values,

@@ -1,0 +1,143 @@
+//! Dense kernels shared by the fused CPU ops.
+
+use gemm::Parallelism;
+
+fn parallelism() -> Parallelism {
+    match candle_core::utils::get_num_threads() {
+        0 | 1 => Parallelism::None,
+        n => Parallelism::Rayon(n),
+    }
+}
+
+/// Runs `f(i, chunk)` on every `chunk_len`-long chunk of `data` (one per sample), spread over
+/// the threads candle and gemm use when there are several.
+pub fn for_samples<F>(data: &mut [f32], chunk_len: usize, f: F)
+where
+    F: Fn(usize, &mut [f32]) + Sync,
+{
+    if candle_core::utils::get_num_threads() > 1 {
+        use rayon::prelude::*;
+        data.par_chunks_exact_mut(chunk_len)
+            .enumerate()
+            .for_each(|(i, chunk)| f(i, chunk));
+    } else {
+        data.chunks_exact_mut(chunk_len)
+            .enumerate()
+            .for_each(|(i, chunk)| f(i, chunk));
+    }
+}
+
+/// A row-major or transposed view of a matrix: element (i, j) at `i·rs + j·cs`.
+#[derive(Clone, Copy)]
+pub struct View<'a> {
+    data: &'a [f32],
+    rs: isize,
+    cs: isize,
+}
+
+impl View<'_> {
+    /// A row-major matrix with `cols` columns.
+    pub fn row_major(data: &[f32], cols: usize) -> View<'_> {
+        View {
+            data,
+            rs: cols as isize,
+            cs: 1,
+        }
+    }
+
+    /// The transpose of a row-major matrix with `cols` columns.
+    pub fn transposed(data: &[f32], cols: usize) -> View<'_> {
+        View {
+            data,
+            rs: 1,
+            cs: cols as isize,
+        }
+    }
+}
+
+/// `dst[m, n] = a[m, k] · b[k, n]` (dst row-major, overwritten).
+pub fn matmul(dst: &mut [f32], m: usize, n: usize, k: usize, a: View, b: View) {
+    assert!(dst.len() >= m * n);
+    let last = |v: &View, rows: usize, cols: usize| {
+        (rows as isize - 1) * v.rs + (cols as isize - 1) * v.cs
+    };
+    assert!(last(&a, m, k) < a.data.len() as isize && last(&b, k, n) < b.data.len() as isize);
+    // SAFETY: the asserts above keep every index gemm computes from the shapes and strides
+    // inside the three slices; dst does not alias a or b (it is borrowed mutably).
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            dst.as_mut_ptr(),
+            1,
+            n as isize,
+            false,
+            a.data.as_ptr(),
+            a.cs,
+            a.rs,
+            b.data.as_ptr(),
+            b.cs,
+            b.rs,
+            0.0,
+            1.0,
+            false,
+            false,
+            false,
+            parallelism(),
+        );
+    }
+}
+
+/// Most buffers the pool keeps.
+const POOL_BUFFERS: usize = 48;
+
+/// Large `f32` buffers kept between passes, so a pass neither zeroes nor faults in fresh
+/// memory for every intermediate.
+static POOL: std::sync::Mutex<Vec<Vec<f32>>> = std::sync::Mutex::new(Vec::new());
+
+/// A buffer of `len` values from the pool. Its contents are whatever the last user left
+/// (initialised, but not zero): callers overwrite it completely or fill it first.
+pub fn take(len: usize) -> Vec<f32> {
+    let mut pool = POOL.lock().expect("buffer pool poisoned");
+    let best = pool
+        .iter()
+        .enumerate()
+        .filter(|(_, b)| b.capacity() >= len)
+        .min_by_key(|(_, b)| b.capacity())
+        .map(|(i, _)| i);
+    match best {
+        Some(i) => {
+            let mut buffer = pool.swap_remove(i);
+            drop(pool);
+            if buffer.len() >= len {
+                buffer.truncate(len);
+            } else {
+                buffer.resize(len, 0.0);
+            }
+            buffer
+        }
+        None => {
+            drop(pool);
+            vec![0.0; len]
+        }
+    }
+}
+
+/// Returns a buffer to the pool (the smallest is dropped when the pool is full).
+pub fn give(buffer: Vec<f32>) {
+    if buffer.capacity() == 0 {
+        return;
+    }
+    let mut pool = POOL.lock().expect("buffer pool poisoned");
+    pool.push(buffer);
+    if pool.len() > POOL_BUFFERS {
+        let smallest = pool
+            .iter()
+            .enumerate()
+            .min_by_key(|(_, b)| b.capacity())
+            .map(|(i, _)| i)
+            .expect("pool is not empty");
+        pool.swap_remove(smallest);
+    }
+}
