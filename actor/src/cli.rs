@@ -7,7 +7,7 @@ use clap::{Args, Parser, Subcommand};
 use proto::{Action, MapName};
 
 use crate::sim::{Env, seeded_rng, uniform_index};
-use crate::{bench, picture, random_agent};
+use crate::{acting, bench, eval, picture, random_agent};
 
 /// The L-SA actor and its built-in first-person simulator.
 #[derive(Debug, Parser)]
@@ -27,6 +27,58 @@ pub enum Command {
     Render(RenderArgs),
     /// Measure simulator steps and rendered frames per second on one thread.
     Bench(BenchArgs),
+    /// Score a checkpoint: greedy episodes with uniformly random instructions, per-target and
+    /// overall success with 95 % intervals.
+    Eval(EvalArgs),
+    /// Act in a training run: play episodes with the learner's policy, send rollouts, goal
+    /// states and results over iceoryx2 (until SIGINT or SIGTERM).
+    Run(ActArgs),
+}
+
+/// `actor eval`.
+#[derive(Debug, Args)]
+pub struct EvalArgs {
+    /// The run directory.
+    #[arg(long)]
+    pub run_dir: PathBuf,
+    /// `latest`, or the path of a checkpoint.
+    #[arg(long, default_value = "latest")]
+    pub checkpoint: String,
+    /// Episodes to play.
+    #[arg(long, default_value_t = 500, value_parser = clap::value_parser!(u64).range(1..))]
+    pub episodes: u64,
+    /// Seed of the evaluation episodes (the same for every checkpoint of a run).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Episodes played side by side through one forward pass.
+    #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(u64).range(1..=500))]
+    pub batch: u64,
+    /// Append the result to the run's eval.csv.
+    #[arg(long)]
+    pub record: bool,
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `actor run`.
+#[derive(Debug, Args)]
+pub struct ActArgs {
+    /// The run's iceoryx2 prefix.
+    #[arg(long)]
+    pub prefix: String,
+    /// Map to play.
+    #[arg(long, default_value = "studio-2n2h")]
+    pub map: MapName,
+    /// This actor's id, distinct within the run.
+    #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u32).range(0..64))]
+    pub actor_id: u32,
+    /// Episodes played side by side, sharing one batched forward pass.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=64))]
+    pub envs: u64,
+    /// Seed of the run.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
 }
 
 /// `actor random`.
@@ -102,6 +154,31 @@ pub fn run(cli: Cli) -> Result<()> {
             }
         }
         Command::Render(args) => render(&args)?,
+        Command::Eval(args) => {
+            let path = eval::resolve_checkpoint(&args.run_dir, &args.checkpoint)?;
+            let (policy, map, updates) = eval::load_policy(&path)?;
+            let results =
+                eval::play_greedy(&policy, map, args.episodes, args.seed, args.batch as usize)?;
+            let evaluation = eval::score(map, &path, updates, &results);
+            if args.record {
+                eval::record(&args.run_dir, map, &evaluation)?;
+            }
+            if args.json {
+                println!("{}", serde_json::to_string(&evaluation)?);
+            } else {
+                print!("{}", evaluation.to_table());
+            }
+        }
+        Command::Run(args) => {
+            proto::ServiceNames::new(&args.prefix)?;
+            acting::run(acting::ActOptions {
+                prefix: args.prefix,
+                map: args.map,
+                actor_id: args.actor_id,
+                envs: args.envs as usize,
+                seed: args.seed,
+            })?
+        }
         Command::Bench(args) => {
             let report = bench::run(args.map, args.seconds);
             if args.json {

@@ -1,3 +1,4 @@
+use std::io::IsTerminal;
 use std::process::ExitCode;
 
 use clap::Parser;
@@ -26,6 +27,18 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
+    if matches!(cli.command, actor::cli::Command::Run(_))
+        && std::env::var_os("RAYON_NUM_THREADS").is_none()
+    {
+        // SAFETY: no other thread exists yet. An actor's forward pass runs on one core; the
+        // cores belong to the run's other actors and to the learner.
+        unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
+    }
+    tracing_subscriber::fmt()
+        .with_target(false)
+        .with_ansi(std::io::stdout().is_terminal())
+        .with_writer(std::io::stdout)
+        .init();
     match actor::cli::run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

@@ -1,11 +1,12 @@
 //! The contract between the processes of an L-SA run.
 //!
-//! Actors, the storage daemon and the learner agree on three things, all defined here and
+//! Actors, the storage daemon and the learner agree on four things, all defined here and
 //! nowhere else: the geometry of an observation ([`geometry`]), the targets and maps and what
 //! an instruction index means on each map ([`maps`]), and the iceoryx2 channels that connect
 //! them, one module per channel with its `#[repr(C)]` payload and the service settings every
 //! process must use ([`rollout`], [`goal`], [`episode`], [`querying`], [`sampling`],
-//! [`weights`]). Service names are derived from a run prefix ([`services`]), so two runs or two
+//! [`weights`]); and where a run directory keeps the learner's checkpoints ([`run_files`]).
+//! Service names are derived from a run prefix ([`services`]), so two runs or two
 //! tests on one machine never see each other. Every payload carries [`PROTOCOL_VERSION`], which
 //! receivers check with [`Versioned::check_version`].
 //!
@@ -18,6 +19,7 @@ pub mod goal;
 pub mod maps;
 pub mod querying;
 pub mod rollout;
+pub mod run_files;
 pub mod sampling;
 pub mod services;
 pub mod version;

@@ -1,0 +1,544 @@
+//! `actor run`: simulators and a read-only copy of the policy, talking to the daemon and the
+//! learner over iceoryx2.
+//!
+//! One process plays `envs` episodes side by side and runs the policy once per step for all of
+//! them (batched inference). Each episode's instruction is drawn from the daemon's querying
+//! distribution. While the daemon says it is warming up, actions are uniformly random and the
+//! episode only feeds the storage (its goal state, if any, and its result); afterwards actions
+//! are sampled from the policy, and the whole episode goes to the learner as one rollout, the
+//! goal state (the stack acted on at the last step) to the daemon on success, and the result to
+//! the daemon always. New weights are taken when an episode starts (with several envs, the
+//! others' running episodes continue under them); each rollout carries the version of the
+//! weights it began with.
+//!
+//! Nothing is published into the void: a channel with no reader (daemon or learner not up, or
+//! restarting) makes the actor wait, saying so once, until the reader is back; a full queue
+//! makes it wait too (iceoryx2 blocks the publisher), and both waits are counted in the
+//! progress line.
+
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, anyhow};
+use candle_core::{Device, Tensor};
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::PortFactory;
+use learner::{LstmState, ModelConfig, Policy, SeededInit};
+use proto::episode::EpisodeResult;
+use proto::goal::GoalState;
+use proto::querying::QueryingDistribution;
+use proto::rollout::{Outcome, Rollout};
+use proto::{
+    Action, MAX_EPISODE_STEPS, MapName, NUM_ACTIONS, PROTOCOL_VERSION, STACK_BYTES, ServiceNames,
+    Versioned, run_config,
+};
+use rand_core::Rng;
+use rand_pcg::Pcg64Mcg;
+use tracing::{info, warn};
+
+use crate::sim::{Env, seeded_rng, uniform, uniform_index};
+
+/// What `actor run` is told.
+#[derive(Debug, Clone)]
+pub struct ActOptions {
+    /// The run's iceoryx2 prefix.
+    pub prefix: String,
+    /// The map.
+    pub map: MapName,
+    /// This actor's id (distinct per actor of a run).
+    pub actor_id: u32,
+    /// Episodes played side by side.
+    pub envs: usize,
+    /// Seed; env `k` of actor `a` plays from stream (seed, a·1000 + k).
+    pub seed: u64,
+}
+
+/// One simulator and the episode it is playing.
+struct Slot {
+    env: Env,
+    instruction: u32,
+    behaviour_version: u64,
+    random: bool,
+    steps: usize,
+    rewards: [f32; MAX_EPISODE_STEPS],
+    actions: [u8; MAX_EPISODE_STEPS],
+    stacks: Vec<u8>,
+    h: Vec<f32>,
+    c: Vec<f32>,
+    episode_id: u64,
+    active: bool,
+}
+
+/// Rates for the progress line.
+#[derive(Default)]
+struct Progress {
+    episodes: u64,
+    steps: u64,
+    successes: u64,
+    policy_episodes: u64,
+    inference_s: f64,
+    inferences: u64,
+    blocked_s: f64,
+}
+
+type Pub<T> = iceoryx2::port::publisher::Publisher<ipc::Service, T, ()>;
+type PubFactory<T> =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>;
+
+/// The channels of one actor.
+struct Ports {
+    rollouts: Pub<Rollout>,
+    rollout_service: PubFactory<Rollout>,
+    goals: Pub<GoalState>,
+    goal_service: PubFactory<GoalState>,
+    results: Pub<EpisodeResult>,
+    result_service: PubFactory<EpisodeResult>,
+    querying: iceoryx2::port::subscriber::Subscriber<ipc::Service, QueryingDistribution, ()>,
+    weights:
+        iceoryx2::port::subscriber::Subscriber<ipc::Service, [f32], proto::weights::WeightsHeader>,
+    node: Node<ipc::Service>,
+}
+
+fn open_ports(prefix: &str) -> Result<Ports> {
+    let names = ServiceNames::new(prefix)?;
+    let node = NodeBuilder::new()
+        .config(&run_config(prefix)?)
+        .create::<ipc::Service>()
+        .map_err(|e| anyhow!("cannot create the actor's iceoryx2 node: {e:?}"))?;
+    let rollout_service = proto::rollout::open_service(&node, &names)?;
+    let goal_service = proto::goal::open_service(&node, &names)?;
+    let result_service = proto::episode::open_service(&node, &names)?;
+    let port = |what: &str, e: &dyn std::fmt::Debug| anyhow!("cannot open the {what} port: {e:?}");
+    Ok(Ports {
+        rollouts: rollout_service
+            .publisher_builder()
+            .create()
+            .map_err(|e| port("rollout", &e))?,
+        goals: goal_service
+            .publisher_builder()
+            .create()
+            .map_err(|e| port("goal-state", &e))?,
+        results: result_service
+            .publisher_builder()
+            .create()
+            .map_err(|e| port("episode-result", &e))?,
+        querying: proto::querying::open_service(&node, &names)?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| port("querying", &e))?,
+        weights: proto::weights::open_service(&node, &names)?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| port("weights", &e))?,
+        rollout_service,
+        goal_service,
+        result_service,
+        node,
+    })
+}
+
+/// Stops the loop on SIGINT / SIGTERM.
+struct Stopped;
+
+/// Waits until `service` has a reader, logging once; `Err(Stopped)` on a signal.
+fn wait_for_reader<T: std::fmt::Debug + ZeroCopySend + 'static>(
+    node: &Node<ipc::Service>,
+    service: &PubFactory<T>,
+    publisher: &Pub<T>,
+    who: &str,
+    progress: &mut Progress,
+) -> Result<(), Stopped> {
+    if service.dynamic_config().number_of_subscribers() > 0 {
+        return Ok(());
+    }
+    let started = Instant::now();
+    info!("no {who} is listening; waiting for it before sending more");
+    while service.dynamic_config().number_of_subscribers() == 0 {
+        node.wait(Duration::from_millis(20)).map_err(|_| Stopped)?;
+    }
+    let _ = publisher.update_connections();
+    info!(
+        "the {who} is back after {:.1} s",
+        started.elapsed().as_secs_f64()
+    );
+    progress.blocked_s += started.elapsed().as_secs_f64();
+    Ok(())
+}
+
+/// Runs the actor until SIGINT or SIGTERM.
+pub fn run(options: ActOptions) -> Result<()> {
+    let ports = open_ports(&options.prefix)?;
+    let n_targets = options.map.targets().len();
+    let device = Device::Cpu;
+    let config = ModelConfig::paper(n_targets);
+    let policy = Policy::new(
+        &config,
+        SeededInit::inference_builder(options.seed, &device),
+    )?;
+    let mut weights_version = 0u64;
+    let mut rng = seeded_rng(options.seed, 1_000_000 + u64::from(options.actor_id));
+    let mut slots: Vec<Slot> = (0..options.envs)
+        .map(|k| {
+            let stream = u64::from(options.actor_id) * 1_000 + k as u64;
+            let mut env = Env::new(options.map, options.seed);
+            env.reseed(options.seed, stream);
+            Slot {
+                env,
+                instruction: 0,
+                behaviour_version: 0,
+                random: true,
+                steps: 0,
+                rewards: [0.0; MAX_EPISODE_STEPS],
+                actions: [0; MAX_EPISODE_STEPS],
+                stacks: vec![0; MAX_EPISODE_STEPS * STACK_BYTES],
+                h: vec![0.0; config.lstm],
+                c: vec![0.0; config.lstm],
+                episode_id: k as u64,
+                active: false,
+            }
+        })
+        .collect();
+    let mut distribution: Option<QueryingDistribution> = None;
+    let mut progress = Progress::default();
+    let mut since = Instant::now();
+    let mut said_waiting = false;
+    info!(
+        "actor {} on {} with {} env(s), {} parameters",
+        options.actor_id,
+        options.map,
+        options.envs,
+        policy.n_params()
+    );
+
+    loop {
+        if ports.node.wait(Duration::ZERO).is_err() {
+            break;
+        }
+        while let Some(sample) = ports
+            .querying
+            .receive()
+            .map_err(|e| anyhow!("cannot read the querying distribution: {e:?}"))?
+        {
+            match sample.check_version() {
+                Ok(()) => distribution = Some(*sample.payload()),
+                Err(e) => warn!("{e}"),
+            }
+        }
+        let Some(dist) = distribution else {
+            if !said_waiting {
+                info!("waiting for the storage daemon's querying distribution");
+                said_waiting = true;
+            }
+            if ports.node.wait(Duration::from_millis(20)).is_err() {
+                break;
+            }
+            continue;
+        };
+
+        // New weights are taken at episode boundaries: when a slot is about to start one.
+        if slots.iter().any(|s| !s.active)
+            && let Some(sample) = ports
+                .weights
+                .receive()
+                .map_err(|e| anyhow!("cannot read the weights: {e:?}"))?
+        {
+            let header = sample.user_header();
+            if let Err(e) = header.check_version() {
+                warn!("{e}");
+            } else {
+                policy
+                    .import_flat(sample.payload())
+                    .context("the learner's weights do not fit this network")?;
+                if weights_version == 0 {
+                    info!(
+                        "received the learner's weights (version {}, {} updates)",
+                        header.weights_version, header.learner_updates
+                    );
+                }
+                weights_version = header.weights_version.max(1);
+            }
+        }
+        // Start episodes where none is running.
+        let mut need_weights = false;
+        for slot in slots.iter_mut().filter(|s| !s.active) {
+            let warming = dist.warming_up != 0;
+            if !warming && weights_version == 0 {
+                need_weights = true;
+                continue;
+            }
+            let instruction = if warming {
+                uniform_index(&mut rng, n_targets)
+            } else {
+                draw(&dist.probabilities[..n_targets], &mut rng)
+            };
+            slot.env.reset(instruction);
+            slot.instruction = instruction as u32;
+            slot.random = warming;
+            slot.behaviour_version = if warming { 0 } else { weights_version };
+            slot.steps = 0;
+            slot.h.fill(0.0);
+            slot.c.fill(0.0);
+            slot.active = true;
+        }
+        if need_weights && weights_version == 0 {
+            if !said_waiting {
+                info!("warm-up is over; waiting for the learner's weights");
+                said_waiting = true;
+            }
+            if ports.node.wait(Duration::from_millis(5)).is_err() {
+                break;
+            }
+            continue;
+        }
+
+        // One step for every active slot: random ones draw, the others share one forward pass.
+        let policy_slots: Vec<usize> = (0..slots.len())
+            .filter(|&k| slots[k].active && !slots[k].random)
+            .collect();
+        let mut actions = vec![0usize; slots.len()];
+        if !policy_slots.is_empty() {
+            let started = Instant::now();
+            let sampled = act(
+                &policy,
+                &config,
+                &mut slots,
+                &policy_slots,
+                &device,
+                &mut rng,
+            )?;
+            for (&k, a) in policy_slots.iter().zip(sampled) {
+                actions[k] = a;
+            }
+            progress.inference_s += started.elapsed().as_secs_f64();
+            progress.inferences += 1;
+        }
+        for k in 0..slots.len() {
+            if !slots[k].active {
+                continue;
+            }
+            if slots[k].random {
+                actions[k] = uniform_index(&mut rng, NUM_ACTIONS);
+            }
+            let slot = &mut slots[k];
+            let t = slot.steps;
+            slot.stacks[t * STACK_BYTES..(t + 1) * STACK_BYTES]
+                .copy_from_slice(slot.env.observation());
+            let result = slot
+                .env
+                .step(Action::from_index(actions[k]).expect("action index in range"));
+            slot.rewards[t] = result.reward;
+            slot.actions[t] = actions[k] as u8;
+            slot.steps += 1;
+            progress.steps += 1;
+            if let Some(outcome) = result.outcome
+                && finish(&ports, &options, &mut slots[k], outcome, &mut progress).is_err()
+            {
+                return Ok(());
+            }
+        }
+
+        if since.elapsed() >= Duration::from_secs(5) {
+            let secs = since.elapsed().as_secs_f64();
+            info!(
+                "{:.1} episodes/s, {:.0} steps/s, training success {:.1}% of {}, weights \
+                 version {weights_version}, inference {:.2} ms/step, waited {:.1} s{}",
+                progress.episodes as f64 / secs,
+                progress.steps as f64 / secs,
+                100.0 * progress.successes as f64 / progress.policy_episodes.max(1) as f64,
+                progress.policy_episodes,
+                1e3 * progress.inference_s / progress.inferences.max(1) as f64,
+                progress.blocked_s,
+                if dist.warming_up != 0 {
+                    format!(
+                        " (warming up: {} of {} goal states)",
+                        dist.goal_states, dist.warmup_goal_states
+                    )
+                } else {
+                    String::new()
+                }
+            );
+            progress = Progress::default();
+            since = Instant::now();
+        }
+    }
+    info!("actor {} stopped", options.actor_id);
+    Ok(())
+}
+
+/// Draws an index from a distribution (the last index takes any rounding remainder).
+fn draw(probabilities: &[f64], rng: &mut impl Rng) -> usize {
+    let u = uniform(rng);
+    let mut acc = 0.0;
+    for (x, p) in probabilities.iter().enumerate() {
+        acc += p;
+        if u < acc {
+            return x;
+        }
+    }
+    probabilities.len() - 1
+}
+
+/// One forward pass for the slots `which`; samples an action for each from the softmax of its
+/// logits and keeps its new LSTM state.
+fn act(
+    policy: &Policy,
+    config: &ModelConfig,
+    slots: &mut [Slot],
+    which: &[usize],
+    device: &Device,
+    rng: &mut Pcg64Mcg,
+) -> Result<Vec<usize>> {
+    let b = which.len();
+    let mut stacks = Vec::with_capacity(b * STACK_BYTES);
+    let mut instructions = Vec::with_capacity(b);
+    let mut h = Vec::with_capacity(b * config.lstm);
+    let mut c = Vec::with_capacity(b * config.lstm);
+    for &k in which {
+        stacks.extend_from_slice(slots[k].env.observation());
+        instructions.push(slots[k].instruction);
+        h.extend_from_slice(&slots[k].h);
+        c.extend_from_slice(&slots[k].c);
+    }
+    let stacks = Tensor::from_vec(stacks, (b, 16, 42, 42), device)?;
+    let instructions = Tensor::from_vec(instructions, b, device)?;
+    let state = LstmState {
+        h: Tensor::from_vec(h, (b, config.lstm), device)?,
+        c: Tensor::from_vec(c, (b, config.lstm), device)?,
+    };
+    let out = policy.step(&stacks, &instructions, &state)?;
+    let logits = out.logits.to_vec2::<f32>()?;
+    let h = out.state.h.to_vec2::<f32>()?;
+    let c = out.state.c.to_vec2::<f32>()?;
+    let mut actions = Vec::with_capacity(b);
+    for (i, &k) in which.iter().enumerate() {
+        slots[k].h.copy_from_slice(&h[i]);
+        slots[k].c.copy_from_slice(&c[i]);
+        let max = logits[i].iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        let weights: Vec<f64> = logits[i]
+            .iter()
+            .map(|&l| f64::from(l - max).exp())
+            .collect();
+        let sum: f64 = weights.iter().sum();
+        let probabilities: Vec<f64> = weights.iter().map(|w| w / sum).collect();
+        actions.push(draw(&probabilities, rng));
+    }
+    Ok(actions)
+}
+
+/// Sends what an ended episode produced and frees its slot; `Err(Stopped)` on a signal while
+/// waiting for a reader.
+fn finish(
+    ports: &Ports,
+    options: &ActOptions,
+    slot: &mut Slot,
+    outcome: Outcome,
+    progress: &mut Progress,
+) -> Result<(), Stopped> {
+    let steps = slot.steps;
+    let success = outcome == Outcome::Success;
+    let send_failed = |what: &str, e: &dyn std::fmt::Debug| {
+        warn!("cannot send the {what}: {e:?}");
+        Stopped
+    };
+    if !slot.random {
+        wait_for_reader(
+            &ports.node,
+            &ports.rollout_service,
+            &ports.rollouts,
+            "learner",
+            progress,
+        )?;
+        let started = Instant::now();
+        let sample = ports
+            .rollouts
+            .loan_uninit()
+            .map_err(|e| send_failed("rollout", &e))?;
+        let mut sample = sample;
+        let out = sample.payload_mut().as_mut_ptr();
+        // SAFETY: `out` points to one loaned `Rollout`; every field is written through raw
+        // pointers before `assume_init`, the observations in full (the used steps from the
+        // episode, zeros after them).
+        let sample = unsafe {
+            use std::ptr::{addr_of_mut, copy_nonoverlapping, write_bytes};
+            addr_of_mut!((*out).version).write(PROTOCOL_VERSION);
+            addr_of_mut!((*out).actor_id).write(options.actor_id);
+            addr_of_mut!((*out).episode_id).write(slot.episode_id);
+            addr_of_mut!((*out).behaviour_version).write(slot.behaviour_version);
+            addr_of_mut!((*out).instruction).write(slot.instruction);
+            addr_of_mut!((*out).steps).write(steps as u32);
+            addr_of_mut!((*out).rewards).write(slot.rewards);
+            addr_of_mut!((*out).actions).write(slot.actions);
+            addr_of_mut!((*out).outcome).write(outcome as u8);
+            addr_of_mut!((*out).reserved).write(0);
+            let obs = addr_of_mut!((*out).observations) as *mut u8;
+            let used = steps * STACK_BYTES;
+            copy_nonoverlapping(slot.stacks.as_ptr(), obs, used);
+            write_bytes(obs.add(used), 0, MAX_EPISODE_STEPS * STACK_BYTES - used);
+            sample.assume_init()
+        };
+        sample.send().map_err(|e| send_failed("rollout", &e))?;
+        // A full queue (the learner behind) blocks in `send`: count it as waiting.
+        progress.blocked_s += started.elapsed().as_secs_f64();
+        progress.policy_episodes += 1;
+        progress.successes += u64::from(success);
+    }
+    if success {
+        wait_for_reader(
+            &ports.node,
+            &ports.goal_service,
+            &ports.goals,
+            "storage daemon",
+            progress,
+        )?;
+        let sample = ports
+            .goals
+            .loan_uninit()
+            .map_err(|e| send_failed("goal state", &e))?;
+        let mut sample = sample;
+        let out = sample.payload_mut().as_mut_ptr();
+        // SAFETY: as above: every field of the loaned `GoalState` is written before
+        // `assume_init`.
+        let sample = unsafe {
+            use std::ptr::{addr_of_mut, copy_nonoverlapping};
+            addr_of_mut!((*out).version).write(PROTOCOL_VERSION);
+            addr_of_mut!((*out).actor_id).write(options.actor_id);
+            addr_of_mut!((*out).episode_id).write(slot.episode_id);
+            addr_of_mut!((*out).label).write(slot.instruction);
+            addr_of_mut!((*out).reserved).write(0);
+            let last = (steps - 1) * STACK_BYTES;
+            copy_nonoverlapping(
+                slot.stacks[last..].as_ptr(),
+                addr_of_mut!((*out).observation) as *mut u8,
+                STACK_BYTES,
+            );
+            sample.assume_init()
+        };
+        sample.send().map_err(|e| send_failed("goal state", &e))?;
+    }
+    wait_for_reader(
+        &ports.node,
+        &ports.result_service,
+        &ports.results,
+        "storage daemon",
+        progress,
+    )?;
+    let episode_return = slot.rewards[..steps].iter().sum();
+    ports
+        .results
+        .send_copy(EpisodeResult {
+            version: PROTOCOL_VERSION,
+            actor_id: options.actor_id,
+            episode_id: slot.episode_id,
+            behaviour_version: slot.behaviour_version,
+            instruction: slot.instruction,
+            steps: steps as u32,
+            outcome: outcome as u8,
+            reserved: [0; 3],
+            episode_return,
+        })
+        .map_err(|e| send_failed("episode result", &e))?;
+    progress.episodes += 1;
+    slot.episode_id += options.envs as u64;
+    slot.active = false;
+    Ok(())
+}

@@ -1,0 +1,345 @@
+//! `actor eval`: a checkpoint's greedy success rate, as the authors' GDAN code measures it.
+//!
+//! Episodes with uniformly random instructions, actions the arg-max of the policy's logits.
+//! Episode `i` is seeded by (seed, i) — its start, the targets' places and its instruction —
+//! so every checkpoint of a run is scored on the same episodes and two scores differ only by
+//! the policy. Episodes are played `batch` at a time through one batched forward pass.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use candle_core::{Device, Tensor};
+use learner::{LstmState, ModelConfig, Policy, SeededInit};
+use proto::rollout::Outcome;
+use proto::run_files::{latest_checkpoint, updates_of};
+use proto::{Action, MapName, STACK_BYTES};
+use serde::Serialize;
+
+use crate::sim::{Env, seeded_rng, uniform_index};
+use crate::stats::wilson_interval;
+
+/// The score of one target.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TargetScore {
+    /// Instruction index.
+    pub target: usize,
+    /// Class name.
+    pub name: String,
+    /// `normal` or `hard`.
+    pub difficulty: String,
+    /// Episodes with this instruction.
+    pub episodes: u64,
+    /// Of which reached the target.
+    pub successes: u64,
+    /// `successes / episodes`.
+    pub success_rate: f64,
+    /// 95 % Wilson interval.
+    pub ci95: (f64, f64),
+}
+
+/// A checkpoint's evaluation.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Evaluation {
+    /// The map.
+    pub map: String,
+    /// The checkpoint file.
+    pub checkpoint: PathBuf,
+    /// Learner updates behind it.
+    pub updates: u64,
+    /// Episodes played.
+    pub episodes: u64,
+    /// Of which succeeded.
+    pub successes: u64,
+    /// Overall success rate.
+    pub success_rate: f64,
+    /// 95 % Wilson interval.
+    pub ci95: (f64, f64),
+    /// Per target.
+    pub targets: Vec<TargetScore>,
+}
+
+/// The map a checkpoint was trained on, from its metadata.
+pub fn checkpoint_map(path: &Path) -> Result<MapName> {
+    let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let (_, meta) = safetensors::SafeTensors::read_metadata(&bytes)
+        .map_err(|e| anyhow::anyhow!("{} is not a checkpoint: {e}", path.display()))?;
+    let map = meta
+        .metadata()
+        .as_ref()
+        .and_then(|m| m.get("map"))
+        .with_context(|| format!("{} names no map", path.display()))?;
+    map.parse()
+        .map_err(|e: proto::maps::UnknownMap| anyhow::anyhow!("{}: {e}", path.display()))
+}
+
+/// Finds the checkpoint to evaluate: `PATH`, or the run's newest with `latest`.
+pub fn resolve_checkpoint(run_dir: &Path, which: &str) -> Result<PathBuf> {
+    if which != "latest" {
+        let path = PathBuf::from(which);
+        if !path.exists() {
+            bail!("no checkpoint {}", path.display());
+        }
+        return Ok(path);
+    }
+    if !run_dir.is_dir() {
+        bail!("no run directory {}", run_dir.display());
+    }
+    match latest_checkpoint(run_dir)? {
+        Some((_, path)) => Ok(path),
+        None => bail!(
+            "{} holds no checkpoint yet (the learner writes one every --checkpoint-every updates \
+             and when it stops)",
+            run_dir.display()
+        ),
+    }
+}
+
+/// Loads the policy of a checkpoint for acting.
+pub fn load_policy(path: &Path) -> Result<(Policy, MapName, u64)> {
+    let map = checkpoint_map(path)?;
+    let policy = Policy::new(
+        &ModelConfig::paper(map.targets().len()),
+        SeededInit::inference_builder(0, &Device::Cpu),
+    )?;
+    let (_, counters) = learner::checkpoint::load(path, &policy, map.as_str())?;
+    let updates = updates_of(path).unwrap_or(counters.updates);
+    Ok((policy, map, updates))
+}
+
+/// Plays `episodes` greedy episodes of `map` with `policy`; returns (instruction, success) of
+/// each, in episode order.
+pub fn play_greedy(
+    policy: &Policy,
+    map: MapName,
+    episodes: u64,
+    seed: u64,
+    batch: usize,
+) -> Result<Vec<(usize, bool)>> {
+    let device = Device::Cpu;
+    let n_targets = map.targets().len();
+    let config = policy.config().clone();
+    let mut results = Vec::with_capacity(episodes as usize);
+    let mut first = 0u64;
+    while first < episodes {
+        let count = (episodes - first).min(batch as u64) as usize;
+        let mut envs: Vec<Env> = Vec::with_capacity(count);
+        let mut instructions = Vec::with_capacity(count);
+        for i in first..first + count as u64 {
+            let mut env = Env::new(map, seed);
+            env.reseed(seed, i);
+            let mut rng = seeded_rng(seed, (1 << 40) | i);
+            let instruction = uniform_index(&mut rng, n_targets);
+            env.reset(instruction);
+            envs.push(env);
+            instructions.push(instruction as u32);
+        }
+        let mut h = vec![0f32; count * config.lstm];
+        let mut c = vec![0f32; count * config.lstm];
+        let mut outcome: Vec<Option<Outcome>> = vec![None; count];
+        loop {
+            let active: Vec<usize> = (0..count).filter(|&k| outcome[k].is_none()).collect();
+            if active.is_empty() {
+                break;
+            }
+            let b = active.len();
+            let mut stacks = Vec::with_capacity(b * STACK_BYTES);
+            let (mut hb, mut cb) = (Vec::with_capacity(b * config.lstm), Vec::new());
+            for &k in &active {
+                stacks.extend_from_slice(envs[k].observation());
+                hb.extend_from_slice(&h[k * config.lstm..(k + 1) * config.lstm]);
+                cb.extend_from_slice(&c[k * config.lstm..(k + 1) * config.lstm]);
+            }
+            let which: Vec<u32> = active.iter().map(|&k| instructions[k]).collect();
+            let out = policy.step(
+                &Tensor::from_vec(stacks, (b, 16, 42, 42), &device)?,
+                &Tensor::from_vec(which, b, &device)?,
+                &LstmState {
+                    h: Tensor::from_vec(hb, (b, config.lstm), &device)?,
+                    c: Tensor::from_vec(cb, (b, config.lstm), &device)?,
+                },
+            )?;
+            let logits = out.logits.to_vec2::<f32>()?;
+            let hn = out.state.h.to_vec2::<f32>()?;
+            let cn = out.state.c.to_vec2::<f32>()?;
+            for (i, &k) in active.iter().enumerate() {
+                h[k * config.lstm..(k + 1) * config.lstm].copy_from_slice(&hn[i]);
+                c[k * config.lstm..(k + 1) * config.lstm].copy_from_slice(&cn[i]);
+                let best = (0..logits[i].len())
+                    .max_by(|&a, &b| logits[i][a].total_cmp(&logits[i][b]))
+                    .expect("three logits");
+                let action = Action::from_index(best).expect("action index");
+                outcome[k] = envs[k].step(action).outcome;
+            }
+        }
+        for k in 0..count {
+            results.push((
+                instructions[k] as usize,
+                outcome[k] == Some(Outcome::Success),
+            ));
+        }
+        first += count as u64;
+    }
+    Ok(results)
+}
+
+/// Scores `results` per target and overall.
+pub fn score(
+    map: MapName,
+    checkpoint: &Path,
+    updates: u64,
+    results: &[(usize, bool)],
+) -> Evaluation {
+    let specs = map.targets();
+    let targets: Vec<TargetScore> = specs
+        .iter()
+        .enumerate()
+        .map(|(x, spec)| {
+            let episodes = results.iter().filter(|r| r.0 == x).count() as u64;
+            let successes = results.iter().filter(|r| r.0 == x && r.1).count() as u64;
+            TargetScore {
+                target: x,
+                name: spec.class.name().to_string(),
+                difficulty: spec.difficulty.name().to_string(),
+                episodes,
+                successes,
+                success_rate: if episodes == 0 {
+                    0.0
+                } else {
+                    successes as f64 / episodes as f64
+                },
+                ci95: wilson_interval(successes, episodes),
+            }
+        })
+        .collect();
+    let episodes = results.len() as u64;
+    let successes = results.iter().filter(|r| r.1).count() as u64;
+    Evaluation {
+        map: map.to_string(),
+        checkpoint: checkpoint.to_path_buf(),
+        updates,
+        episodes,
+        successes,
+        success_rate: successes as f64 / episodes.max(1) as f64,
+        ci95: wilson_interval(successes, episodes),
+        targets,
+    }
+}
+
+impl Evaluation {
+    /// A table for people.
+    pub fn to_table(&self) -> String {
+        let mut out = format!(
+            "{} after {} updates ({}): {:.1}% of {} greedy episodes [{:.1}, {:.1}]\n",
+            self.map,
+            self.updates,
+            self.checkpoint.display(),
+            100.0 * self.success_rate,
+            self.episodes,
+            100.0 * self.ci95.0,
+            100.0 * self.ci95.1
+        );
+        out += &format!(
+            "{:<10} {:>7} {:>9} {:>10} {:>9}  95% interval\n",
+            "target", "kind", "episodes", "successes", "success"
+        );
+        for t in &self.targets {
+            out += &format!(
+                "{:<10} {:>7} {:>9} {:>10} {:>8.1}%  [{:.1}, {:.1}]\n",
+                t.name,
+                t.difficulty,
+                t.episodes,
+                t.successes,
+                100.0 * t.success_rate,
+                100.0 * t.ci95.0,
+                100.0 * t.ci95.1
+            );
+        }
+        out
+    }
+
+    /// The header of `eval.csv` for `map`.
+    pub fn csv_header(map: MapName) -> String {
+        let mut h = "updates,episodes,success_rate,ci_low,ci_high".to_string();
+        for spec in map.targets() {
+            h += &format!(",sr_{}", spec.class.name());
+        }
+        h
+    }
+
+    /// This evaluation as a row of `eval.csv`.
+    pub fn csv_row(&self) -> String {
+        let mut r = format!(
+            "{},{},{:.4},{:.4},{:.4}",
+            self.updates, self.episodes, self.success_rate, self.ci95.0, self.ci95.1
+        );
+        for t in &self.targets {
+            r += &format!(",{:.4}", t.success_rate);
+        }
+        r
+    }
+}
+
+/// Appends `evaluation` to the run's `eval.csv` (creating it with its header).
+pub fn record(run_dir: &Path, map: MapName, evaluation: &Evaluation) -> Result<()> {
+    use std::io::Write;
+    let path = run_dir.join("eval.csv");
+    let fresh = !path.exists();
+    let mut file = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&path)
+        .with_context(|| format!("cannot open {}", path.display()))?;
+    if fresh {
+        writeln!(file, "{}", Evaluation::csv_header(map))?;
+    }
+    writeln!(file, "{}", evaluation.csv_row())?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Four results on Studio-2N2H: Card 1 of 2, Skull 1 of 1, Armor 0 of 1 → 2 of 4 overall;
+    /// Bonus has no episode (rate 0, interval [0, 1]).
+    #[test]
+    fn scores_count_per_target_and_overall() {
+        let results = [(0, true), (0, false), (2, true), (1, false)];
+        let e = score(MapName::Studio2N2H, Path::new("c"), 7, &results);
+        assert_eq!((e.episodes, e.successes, e.success_rate), (4, 2, 0.5));
+        let t = &e.targets;
+        assert_eq!(
+            (t[0].episodes, t[0].successes, t[0].success_rate),
+            (2, 1, 0.5)
+        );
+        assert_eq!(
+            (t[2].name.as_str(), t[2].difficulty.as_str()),
+            ("Skull", "hard")
+        );
+        assert_eq!((t[3].episodes, t[3].ci95), (0, (0.0, 1.0)));
+        assert_eq!(
+            Evaluation::csv_header(MapName::Studio2N2H),
+            "updates,episodes,success_rate,ci_low,ci_high,sr_Card,sr_Armor,sr_Skull,sr_Bonus"
+        );
+        assert!(e.csv_row().starts_with("7,4,0.5000,"), "{}", e.csv_row());
+    }
+
+    /// The same seed gives the same instructions and episodes whatever the batch size: a
+    /// fresh network is scored identically played 1 or 7 at a time.
+    #[test]
+    fn batching_does_not_change_the_episodes() {
+        let policy = Policy::new(
+            &ModelConfig::paper(4),
+            SeededInit::inference_builder(3, &Device::Cpu),
+        )
+        .unwrap();
+        let one = play_greedy(&policy, MapName::Studio2N2H, 12, 5, 1).unwrap();
+        let seven = play_greedy(&policy, MapName::Studio2N2H, 12, 5, 7).unwrap();
+        assert_eq!(one, seven);
+        let instructions: Vec<usize> = one.iter().map(|r| r.0).collect();
+        assert!(
+            instructions.iter().any(|&x| x != instructions[0]),
+            "instructions vary"
+        );
+    }
+}

@@ -1,0 +1,81 @@
+//! Where the learner's files live in a run directory, so the evaluator and `run.sh` find them
+//! (a contract between processes like the channels are):
+//! `learner.json`, `learner.csv` and `checkpoints/checkpoint-<updates>.safetensors` (the update
+//! count zero-padded to ten digits, so names sort as counts do).
+
+use std::path::{Path, PathBuf};
+
+/// The folder of the checkpoints.
+pub fn checkpoints_dir(run_dir: &Path) -> PathBuf {
+    run_dir.join("checkpoints")
+}
+
+/// The checkpoint written after `updates` updates.
+pub fn checkpoint_path(run_dir: &Path, updates: u64) -> PathBuf {
+    checkpoints_dir(run_dir).join(format!("checkpoint-{updates:010}.safetensors"))
+}
+
+/// The update count in a checkpoint's file name.
+pub fn updates_of(path: &Path) -> Option<u64> {
+    let name = path.file_name()?.to_str()?;
+    name.strip_prefix("checkpoint-")?
+        .strip_suffix(".safetensors")?
+        .parse()
+        .ok()
+}
+
+/// The run's checkpoints with their update counts, oldest first.
+pub fn list_checkpoints(run_dir: &Path) -> std::io::Result<Vec<(u64, PathBuf)>> {
+    let dir = checkpoints_dir(run_dir);
+    if !dir.exists() {
+        return Ok(Vec::new());
+    }
+    let mut found: Vec<(u64, PathBuf)> = std::fs::read_dir(dir)?
+        .flatten()
+        .map(|e| e.path())
+        .filter_map(|p| updates_of(&p).map(|u| (u, p)))
+        .collect();
+    found.sort();
+    Ok(found)
+}
+
+/// The newest checkpoint, if any.
+pub fn latest_checkpoint(run_dir: &Path) -> std::io::Result<Option<(u64, PathBuf)>> {
+    Ok(list_checkpoints(run_dir)?.pop())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_carry_the_update_count_and_sort_by_it() {
+        let run = Path::new("/runs/a");
+        let p = checkpoint_path(run, 5_000);
+        assert_eq!(
+            p,
+            Path::new("/runs/a/checkpoints/checkpoint-0000005000.safetensors")
+        );
+        assert_eq!(updates_of(&p), Some(5_000));
+        assert_eq!(updates_of(Path::new("checkpoint-12.tmp")), None);
+        assert!(checkpoint_path(run, 999) < checkpoint_path(run, 1_000));
+    }
+
+    #[test]
+    fn the_latest_is_the_one_with_most_updates() {
+        let dir = std::env::temp_dir().join(format!("lsa-run-files-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(checkpoints_dir(&dir)).unwrap();
+        for u in [10_000, 5_000, 15_000] {
+            std::fs::write(checkpoint_path(&dir, u), b"x").unwrap();
+        }
+        std::fs::write(checkpoints_dir(&dir).join("notes.txt"), b"x").unwrap();
+        let all = list_checkpoints(&dir).unwrap();
+        assert_eq!(
+            all.iter().map(|c| c.0).collect::<Vec<_>>(),
+            [5_000, 10_000, 15_000]
+        );
+        assert_eq!(latest_checkpoint(&dir).unwrap().unwrap().0, 15_000);
+        std::fs::remove_dir_all(dir).unwrap();
+    }
+}
