@@ -15,6 +15,7 @@ pub mod loss;
 mod lstm;
 pub mod model;
 pub mod optim;
+pub mod process;
 mod tensor_ops;
 pub mod train;
 

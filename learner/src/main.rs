@@ -2,8 +2,14 @@
 
 use std::process::ExitCode;
 
+use std::io::IsTerminal;
+use std::path::PathBuf;
+
 use clap::{Parser, Subcommand};
 use learner::bench::{self, BenchConfig};
+use learner::process::{self, LearnerOptions};
+use proto::MapName;
+use proto::maps::UnknownMap;
 
 /// The L-SA learner.
 #[derive(Parser)]
@@ -15,6 +21,9 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Cmd {
+    /// Learn in a training run: rollouts in, SupCon batches from the daemon, weights out
+    /// (until the budget, SIGINT or SIGTERM).
+    Run(RunArgs),
     /// Measure update and inference speed on 1 and 2 threads, next to a plain matmul.
     Bench {
         /// Print JSON instead of a table.
@@ -32,9 +41,135 @@ enum Cmd {
     },
 }
 
+/// `learner run`.
+#[derive(clap::Args)]
+struct RunArgs {
+    /// The run directory: learner.json, learner.csv and checkpoints/ go here.
+    #[arg(long)]
+    run_dir: PathBuf,
+    /// The run's iceoryx2 prefix (shared by all its processes).
+    #[arg(long)]
+    prefix: String,
+    /// The map.
+    #[arg(long, default_value = "studio-2n2h")]
+    map: String,
+    /// The method; `a3c` trains without SupCon, every other one with it.
+    #[arg(long, default_value = "lsa")]
+    method: String,
+    /// Stop after this many updates (0: until stopped).
+    #[arg(long, default_value_t = 0)]
+    updates: u64,
+    /// Updates between checkpoints.
+    #[arg(long, default_value_t = 5_000, value_parser = clap::value_parser!(u64).range(1..))]
+    checkpoint_every: u64,
+    /// Episodes folded into one optimizer step.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=64))]
+    episodes_per_step: u64,
+    /// Stacks per SupCon batch.
+    #[arg(long, default_value_t = 80, value_parser = clap::value_parser!(u64).range(2..=128))]
+    supcon_batch: u64,
+    /// Seed of the initial network.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Continue from the run directory's newest checkpoint.
+    #[arg(long)]
+    resume: bool,
+    /// Check the options (and the checkpoint to resume from) and exit.
+    #[arg(long)]
+    check: bool,
+}
+
+/// The methods the daemon knows; the learner only needs to know whether SupCon is on.
+const METHODS: [&str; 9] = [
+    "lsa",
+    "gdan",
+    "a5c",
+    "a3c",
+    "uniform-sampling",
+    "a5c-sampling",
+    "adaptive-sampling",
+    "a5c-querying",
+    "active-querying",
+];
+
+fn learner_options(args: RunArgs) -> Result<(LearnerOptions, bool), String> {
+    let map: MapName = args.map.parse().map_err(|e: UnknownMap| e.to_string())?;
+    if !METHODS.contains(&args.method.as_str()) {
+        return Err(format!(
+            "unknown method `{}` (known: {})",
+            args.method,
+            METHODS.join(", ")
+        ));
+    }
+    proto::ServiceNames::new(&args.prefix).map_err(|e| e.to_string())?;
+    Ok((
+        LearnerOptions {
+            run_dir: args.run_dir,
+            prefix: args.prefix,
+            map,
+            supcon: args.method != "a3c",
+            supcon_batch: args.supcon_batch as usize,
+            episodes_per_step: args.episodes_per_step as usize,
+            updates: args.updates,
+            checkpoint_every: args.checkpoint_every,
+            seed: args.seed,
+            resume: args.resume,
+        },
+        args.check,
+    ))
+}
+
+fn run(args: RunArgs) -> ExitCode {
+    let (options, check) = match learner_options(args) {
+        Ok(o) => o,
+        Err(why) => {
+            eprintln!("learner: {why}");
+            return ExitCode::from(2);
+        }
+    };
+    tracing_subscriber::fmt()
+        .with_target(false)
+        .with_ansi(std::io::stdout().is_terminal())
+        .with_writer(std::io::stdout)
+        .init();
+    let outcome = if check {
+        process::starting_point(&options).map(|_| println!("learner: configuration ok"))
+    } else {
+        process::run(options)
+    };
+    match outcome {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("learner: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
 fn main() -> ExitCode {
     learner::alloc::keep_large_buffers();
-    let result = match Cli::parse().command {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) if !e.use_stderr() => {
+            print!("{e}");
+            return ExitCode::SUCCESS;
+        }
+        Err(e) => {
+            let text = e.to_string();
+            let first: Vec<&str> = text
+                .lines()
+                .take_while(|l| !l.trim().is_empty())
+                .map(str::trim)
+                .collect();
+            eprintln!(
+                "learner: {} (see `learner --help`)",
+                first.join(" ").trim_start_matches("error: ")
+            );
+            return ExitCode::from(2);
+        }
+    };
+    let result = match cli.command {
+        Cmd::Run(args) => return run(args),
         Cmd::Bench {
             reps, child: true, ..
         } => bench::run_child(reps as usize).map(|report| report.to_string()),

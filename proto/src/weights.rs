@@ -10,7 +10,7 @@ use crate::services::{EXTRA_SUBSCRIBERS, MAX_NODES, ServiceNames, service_error,
 use crate::version::{ProtoError, versioned};
 
 /// The user header of a weights sample.
-#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, ZeroCopySend)]
 #[type_name("lsa::WeightsHeader")]
 #[repr(C)]
 pub struct WeightsHeader {

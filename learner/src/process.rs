@@ -1,0 +1,490 @@
+//! `learner run`: the learner process of a training run.
+//!
+//! It takes every rollout waiting in shared memory, copies each out once (into the tensor the
+//! network reads) and checks it; every `episodes_per_step` episodes it asks the storage daemon
+//! for a SupCon batch (the daemon learns the update count from the request), makes one
+//! optimizer step and publishes the new weights with their version and update count. Updates
+//! are counted in episodes (SPEC §4). Checkpoints are written every `checkpoint_every`
+//! updates, at the budget and on SIGINT/SIGTERM; `learner.csv` gets a row every 5 s.
+
+use std::fs::{File, OpenOptions};
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use anyhow::{Context, Result, anyhow, bail};
+use candle_core::{Device, Tensor};
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::prelude::*;
+use proto::rollout::{Outcome, Rollout};
+use proto::run_files::{checkpoint_path, latest_checkpoint, list_checkpoints};
+use proto::weights::WeightsHeader;
+use proto::{
+    MAX_EPISODE_STEPS, MapName, NUM_ACTIONS, PROTOCOL_VERSION, STACK_BYTES, ServiceNames,
+    Versioned, run_config,
+};
+use serde::Serialize;
+use storage_daemon::client::DaemonClient;
+use tracing::{info, warn};
+
+use crate::checkpoint::{self, Counters};
+use crate::optim::AmsGradConfig;
+use crate::train::{Episode, SupconBatch, Trainer, UpdateStats};
+use crate::{ModelConfig, Policy, SeededInit};
+
+/// What `learner run` is told.
+#[derive(Debug, Clone, Serialize)]
+pub struct LearnerOptions {
+    /// The run directory.
+    pub run_dir: PathBuf,
+    /// The run's iceoryx2 prefix.
+    pub prefix: String,
+    /// The map.
+    pub map: MapName,
+    /// Train with SupCon (every method but plain A3C).
+    pub supcon: bool,
+    /// Stacks per SupCon batch (SPEC: 80).
+    pub supcon_batch: usize,
+    /// Episodes folded into one optimizer step.
+    pub episodes_per_step: usize,
+    /// Stop after this many updates (0: run until stopped).
+    pub updates: u64,
+    /// Updates between checkpoints.
+    pub checkpoint_every: u64,
+    /// Seed of the initial network.
+    pub seed: u64,
+    /// Continue from the run directory's newest checkpoint.
+    pub resume: bool,
+}
+
+/// The learner's configuration file in the run directory.
+pub const CONFIG_FILE: &str = "learner.json";
+/// Its metrics file.
+pub const CSV_FILE: &str = "learner.csv";
+const CSV_HEADER: &str = "unix_time,updates,episodes,weights_version,episodes_per_s,\
+                          env_steps_per_s,loss_total,loss_policy,loss_value,entropy,loss_supcon,\
+                          grad_norm,policy_lag_mean,policy_lag_max,training_success,\
+                          supcon_share,update_ms";
+const REPORT_EVERY: Duration = Duration::from_secs(5);
+const SUPCON_TIMEOUT: Duration = Duration::from_secs(2);
+
+/// The trainer and counters a run starts from: fresh, or its newest checkpoint with `resume`.
+/// Refuses to overwrite a run that has checkpoints without `resume`, and to resume one that
+/// has none.
+pub fn starting_point(options: &LearnerOptions) -> Result<(Trainer, Counters)> {
+    let config = ModelConfig::paper(options.map.targets().len());
+    let device = Device::Cpu;
+    let policy = Policy::new(&config, SeededInit::var_builder(options.seed, &device))?;
+    let mut trainer = Trainer::new(policy, AmsGradConfig::default());
+    let existing = latest_checkpoint(&options.run_dir).with_context(|| {
+        format!(
+            "cannot list the checkpoints of {}",
+            options.run_dir.display()
+        )
+    })?;
+    match (existing, options.resume) {
+        (Some((_, path)), false) => bail!(
+            "{} already holds checkpoints (newest {}); pass --resume to continue it or choose \
+             another run directory",
+            options.run_dir.display(),
+            path.display()
+        ),
+        (None, true) => bail!(
+            "cannot resume {}: it holds no checkpoint",
+            options.run_dir.display()
+        ),
+        (None, false) => Ok((trainer, Counters::default())),
+        (Some((_, path)), true) => {
+            let (optimizer, counters) =
+                checkpoint::load(&path, &trainer.policy, options.map.as_str())?;
+            trainer.optimizer = optimizer;
+            info!(
+                "resumed from {} ({} updates, weights version {})",
+                path.display(),
+                counters.updates,
+                counters.weights_version
+            );
+            Ok((trainer, counters))
+        }
+    }
+}
+
+/// One rollout copied out of shared memory.
+struct Copied {
+    stacks: Tensor,
+    instruction: u32,
+    actions: Vec<u8>,
+    rewards: Vec<f32>,
+    behaviour_version: u64,
+    success: bool,
+}
+
+/// Checks a rollout and copies it out; the reason when it is refused.
+fn copy_rollout(r: &Rollout, n_targets: usize, device: &Device) -> Result<Copied, String> {
+    r.check_version().map_err(|e| e.to_string())?;
+    let steps = r.steps as usize;
+    if !(1..=MAX_EPISODE_STEPS).contains(&steps) {
+        return Err(format!(
+            "a rollout of {steps} steps (1 to {MAX_EPISODE_STEPS})"
+        ));
+    }
+    if r.instruction as usize >= n_targets {
+        return Err(format!(
+            "instruction {} of a map with {n_targets} targets",
+            r.instruction
+        ));
+    }
+    if let Some(a) = r.actions[..steps]
+        .iter()
+        .find(|&&a| a as usize >= NUM_ACTIONS)
+    {
+        return Err(format!("action {a} (there are {NUM_ACTIONS})"));
+    }
+    let stacks = Tensor::from_slice(
+        &r.observations[..steps * STACK_BYTES],
+        (steps, 16, 42, 42),
+        device,
+    )
+    .map_err(|e| e.to_string())?;
+    Ok(Copied {
+        stacks,
+        instruction: r.instruction,
+        actions: r.actions[..steps].to_vec(),
+        rewards: r.rewards[..steps].to_vec(),
+        behaviour_version: r.behaviour_version,
+        success: Outcome::from_code(r.outcome) == Some(Outcome::Success),
+    })
+}
+
+/// Sums over a reporting interval.
+#[derive(Default)]
+struct Interval {
+    updates: u64,
+    steps: u64,
+    stats: UpdateStats,
+    supcon: u64,
+    supcon_steps: u64,
+    lag_sum: u64,
+    lag_max: u64,
+    successes: u64,
+    update_s: f64,
+}
+
+fn write_checkpoint(
+    trainer: &Trainer,
+    counters: &Counters,
+    options: &LearnerOptions,
+) -> Result<()> {
+    let path = checkpoint_path(&options.run_dir, counters.updates);
+    std::fs::create_dir_all(path.parent().expect("checkpoints folder"))?;
+    checkpoint::save(
+        &path,
+        &trainer.policy,
+        &trainer.optimizer,
+        counters,
+        options.map.as_str(),
+    )?;
+    info!(
+        "checkpoint {} ({} updates)",
+        path.display(),
+        counters.updates
+    );
+    Ok(())
+}
+
+fn open_csv(path: &Path, resume: bool) -> Result<BufWriter<File>> {
+    let fresh = !resume || !path.exists();
+    let file = if fresh {
+        File::create(path)
+    } else {
+        OpenOptions::new().append(true).open(path)
+    }
+    .with_context(|| format!("cannot open {}", path.display()))?;
+    let mut csv = BufWriter::new(file);
+    if fresh {
+        writeln!(csv, "{CSV_HEADER}")?;
+        csv.flush()?;
+    }
+    Ok(csv)
+}
+
+/// Runs the learner until its budget, SIGINT or SIGTERM.
+pub fn run(options: LearnerOptions) -> Result<()> {
+    std::fs::create_dir_all(&options.run_dir)
+        .with_context(|| format!("cannot create {}", options.run_dir.display()))?;
+    let (mut trainer, mut counters) = starting_point(&options)?;
+    std::fs::write(
+        options.run_dir.join(CONFIG_FILE),
+        serde_json::to_string_pretty(&options)? + "\n",
+    )?;
+    let mut csv = open_csv(&options.run_dir.join(CSV_FILE), options.resume)?;
+    let device = Device::Cpu;
+    let n_targets = options.map.targets().len();
+    let n_params = trainer.policy.n_params();
+
+    let names = ServiceNames::new(&options.prefix)?;
+    let node = NodeBuilder::new()
+        .config(&run_config(&options.prefix)?)
+        .create::<ipc::Service>()
+        .map_err(|e| anyhow!("cannot create the learner's iceoryx2 node: {e:?}"))?;
+    let rollouts = proto::rollout::open_service(&node, &names)?
+        .subscriber_builder()
+        .create()
+        .map_err(|e| anyhow!("cannot subscribe to rollouts: {e:?}"))?;
+    let weights = proto::weights::open_service(&node, &names)?
+        .publisher_builder()
+        .initial_max_slice_len(n_params)
+        .create()
+        .map_err(|e| anyhow!("cannot publish weights: {e:?}"))?;
+    let mut daemon = if options.supcon {
+        Some(DaemonClient::open(&options.prefix).map_err(anyhow::Error::msg)?)
+    } else {
+        None
+    };
+    let publish = |trainer: &Trainer, counters: &Counters| -> Result<()> {
+        let flat = trainer.policy.export_flat()?;
+        let mut sample = weights
+            .loan_slice_uninit(flat.len())
+            .map_err(|e| anyhow!("cannot loan a weights sample: {e:?}"))?;
+        *sample.user_header_mut() = WeightsHeader {
+            version: PROTOCOL_VERSION,
+            reserved: 0,
+            weights_version: counters.weights_version,
+            learner_updates: counters.updates,
+            n_params: flat.len() as u64,
+        };
+        sample
+            .write_from_slice(&flat)
+            .send()
+            .map_err(|e| anyhow!("cannot publish weights: {e:?}"))?;
+        Ok(())
+    };
+    if counters.weights_version == 0 {
+        counters.weights_version = 1;
+    }
+    publish(&trainer, &counters)?;
+    info!(
+        "learning {} ({} parameters, SupCon {}), {} episode(s) per step, budget {}",
+        options.map,
+        n_params,
+        if options.supcon { "on" } else { "off" },
+        options.episodes_per_step,
+        if options.updates == 0 {
+            "none".to_string()
+        } else {
+            format!("{} updates", options.updates)
+        }
+    );
+
+    let mut pending: Vec<Copied> = Vec::new();
+    let mut refused = 0u64;
+    let mut last_refusal: Option<Instant> = None;
+    let mut interval = Interval::default();
+    let mut since = Instant::now();
+    let mut last_connect = Instant::now();
+    let mut daemon_silent = false;
+    let mut last_checkpoint = counters.updates;
+    let stopped_by_signal;
+    loop {
+        if node.wait(Duration::ZERO).is_err() {
+            stopped_by_signal = true;
+            break;
+        }
+        if options.updates > 0 && counters.updates >= options.updates {
+            stopped_by_signal = false;
+            break;
+        }
+        // Take every waiting rollout at once, and no more until they are trained on: each
+        // actor's queue holds two, so the policy lag stays bounded by the actors' queues, and
+        // no actor's queue is served before another's.
+        let mut draining = pending.len() < options.episodes_per_step;
+        while draining {
+            let Some(sample) = rollouts
+                .receive()
+                .map_err(|e| anyhow!("cannot receive a rollout: {e:?}"))?
+            else {
+                draining = false;
+                continue;
+            };
+            match copy_rollout(sample.payload(), n_targets, &device) {
+                Ok(c) => pending.push(c),
+                Err(why) => {
+                    refused += 1;
+                    if last_refusal.is_none_or(|t| t.elapsed() >= Duration::from_secs(10)) {
+                        warn!("refused a rollout: {why} ({refused} refused so far)");
+                        last_refusal = Some(Instant::now());
+                    }
+                }
+            }
+        }
+        if last_connect.elapsed() >= Duration::from_secs(1) {
+            // Late-joining actors get the newest weights from the history at once.
+            let _ = weights.update_connections();
+            last_connect = Instant::now();
+        }
+        if pending.len() < options.episodes_per_step {
+            if node.wait(Duration::from_micros(500)).is_err() {
+                stopped_by_signal = true;
+                break;
+            }
+            continue;
+        }
+        let batch: Vec<Copied> = pending.drain(..options.episodes_per_step).collect();
+        let started = Instant::now();
+        let response = match &mut daemon {
+            Some(client) => {
+                let r = client
+                    .request(options.supcon_batch, counters.updates, SUPCON_TIMEOUT)
+                    .map_err(anyhow::Error::msg)?;
+                match (&r, daemon_silent) {
+                    (None, false) => {
+                        warn!("the storage daemon does not answer; training without SupCon");
+                        daemon_silent = true;
+                    }
+                    (Some(_), true) => {
+                        info!("the storage daemon answers again; SupCon is back");
+                        daemon_silent = false;
+                    }
+                    _ => {}
+                }
+                r.filter(|b| b.count >= 2)
+            }
+            None => None,
+        };
+        let supcon_stacks = match &response {
+            Some(b) => Some(Tensor::from_slice(
+                &b.observations[..b.count as usize * STACK_BYTES],
+                (b.count as usize, 16, 42, 42),
+                &device,
+            )?),
+            None => None,
+        };
+        let labels: Vec<u32> = response
+            .as_ref()
+            .map(|b| b.labels[..b.count as usize].to_vec())
+            .unwrap_or_default();
+        drop(response);
+        let episodes: Vec<Episode> = batch
+            .iter()
+            .map(|c| Episode {
+                stacks: &c.stacks,
+                instruction: c.instruction,
+                actions: &c.actions,
+                rewards: &c.rewards,
+            })
+            .collect();
+        let supcon = supcon_stacks.as_ref().map(|stacks| SupconBatch {
+            stacks,
+            labels: &labels,
+        });
+        let stats = trainer.update(&episodes, supcon.as_ref())?;
+        counters.updates += batch.len() as u64;
+        counters.episodes += batch.len() as u64;
+        for c in &batch {
+            let lag = counters.weights_version.saturating_sub(c.behaviour_version);
+            interval.lag_sum += lag;
+            interval.lag_max = interval.lag_max.max(lag);
+            interval.successes += u64::from(c.success);
+            interval.steps += c.actions.len() as u64;
+        }
+        counters.weights_version += 1;
+        publish(&trainer, &counters)?;
+        interval.update_s += started.elapsed().as_secs_f64();
+        interval.updates += batch.len() as u64;
+        interval.supcon_steps += 1;
+        interval.supcon += u64::from(stats.supcon.is_some());
+        interval.stats.total += stats.total;
+        interval.stats.policy += stats.policy;
+        interval.stats.value += stats.value;
+        interval.stats.entropy += stats.entropy;
+        interval.stats.supcon =
+            Some(interval.stats.supcon.unwrap_or(0.0) + stats.supcon.unwrap_or(0.0));
+        interval.stats.grad_norm += stats.grad_norm;
+
+        if counters.updates / options.checkpoint_every > last_checkpoint / options.checkpoint_every
+        {
+            write_checkpoint(&trainer, &counters, &options)?;
+            last_checkpoint = counters.updates;
+        }
+        if since.elapsed() >= REPORT_EVERY {
+            report(
+                &mut csv,
+                &counters,
+                &interval,
+                since.elapsed().as_secs_f64(),
+            )?;
+            interval = Interval::default();
+            since = Instant::now();
+        }
+    }
+    if interval.updates > 0 {
+        report(
+            &mut csv,
+            &counters,
+            &interval,
+            since.elapsed().as_secs_f64(),
+        )?;
+    }
+    if counters.updates != last_checkpoint || list_checkpoints(&options.run_dir)?.is_empty() {
+        write_checkpoint(&trainer, &counters, &options)?;
+    }
+    info!(
+        "{} after {} updates",
+        if stopped_by_signal {
+            "stopped by a signal"
+        } else {
+            "reached the budget"
+        },
+        counters.updates
+    );
+    Ok(())
+}
+
+fn report(csv: &mut BufWriter<File>, c: &Counters, i: &Interval, seconds: f64) -> Result<()> {
+    let steps = i.supcon_steps.max(1) as f64;
+    let n = i.updates.max(1) as f64;
+    let supcon = if i.supcon > 0 {
+        format!("{:.5}", i.stats.supcon.unwrap_or(0.0) / i.supcon as f64)
+    } else {
+        String::new()
+    };
+    let now = SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .unwrap_or_default()
+        .as_secs_f64();
+    writeln!(
+        csv,
+        "{now:.3},{},{},{},{:.3},{:.1},{:.5},{:.5},{:.5},{:.5},{supcon},{:.4},{:.2},{},{:.4},{:.3},{:.2}",
+        c.updates,
+        c.episodes,
+        c.weights_version,
+        i.updates as f64 / seconds,
+        i.steps as f64 / seconds,
+        i.stats.total / steps,
+        i.stats.policy / steps,
+        i.stats.value / steps,
+        i.stats.entropy / steps,
+        i.stats.grad_norm / steps,
+        i.lag_sum as f64 / n,
+        i.lag_max,
+        i.successes as f64 / n,
+        i.supcon as f64 / steps,
+        1e3 * i.update_s / steps,
+    )?;
+    csv.flush()?;
+    info!(
+        "{} updates · {:.1} updates/s · {:.0} env steps/s · loss {:.3} (supcon {}) · grad norm \
+         {:.2} · policy lag {:.1} (max {}) · training success {:.1}% · {:.1} ms/update",
+        c.updates,
+        i.updates as f64 / seconds,
+        i.steps as f64 / seconds,
+        i.stats.total / steps,
+        if supcon.is_empty() { "off" } else { &supcon },
+        i.stats.grad_norm / steps,
+        i.lag_sum as f64 / n,
+        i.lag_max,
+        100.0 * i.successes as f64 / n,
+        1e3 * i.update_s / steps,
+    );
+    Ok(())
+}
