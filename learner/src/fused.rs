@@ -19,7 +19,9 @@ use candle_core::{CpuStorage, CustomOp2, Layout, Result, Shape, Storage, Tensor}
 use proto::{OBS_HEIGHT, OBS_WIDTH, STACK_BYTES, STACK_CHANNELS};
 
 use crate::conv::NORM_EPS;
-use crate::kernels::{View, for_samples, give, matmul, take};
+use rayon::prelude::*;
+
+use crate::kernels::{View, give, matmul, sample_groups, take};
 use crate::tensor_ops::f32_slice;
 
 /// One layer's geometry.
@@ -81,7 +83,7 @@ struct Saved {
 pub struct ConvBlockOp {
     layers: [Geometry; 4],
     keep: bool,
-    saved: Mutex<Saved>,
+    saved: Mutex<Vec<(std::ops::Range<usize>, Saved)>>,
 }
 
 impl ConvBlockOp {
@@ -90,7 +92,7 @@ impl ConvBlockOp {
         ConvBlockOp {
             layers: geometries(channels),
             keep,
-            saved: Mutex::new(Saved::default()),
+            saved: Mutex::new(Vec::new()),
         }
     }
 
@@ -222,7 +224,9 @@ fn normalise(y: &mut [f32], n: usize, p: usize, c: usize) -> Vec<f32> {
 }
 
 impl ConvBlockOp {
-    fn forward(&self, stacks: &[u8], params: &[f32], n: usize) -> Result<Vec<f32>> {
+    /// The forward pass of one group of `n` samples on this thread: the flattened output and
+    /// what the backward needs.
+    fn forward_group(&self, stacks: &[u8], params: &[f32], n: usize) -> (Vec<f32>, Saved) {
         // The observation, scaled to [0, 1], channels last.
         let plane = OBS_HEIGHT * OBS_WIDTH;
         let mut x = take(n * STACK_BYTES);
@@ -248,9 +252,12 @@ impl ConvBlockOp {
             let mut cols = take(n * p * k);
             let input = acts.last().expect("input");
             let image_len = g.side_in * g.side_in * g.c_in;
-            for_samples(&mut cols, p * k, |i, chunk| {
-                im2col(&input[i * image_len..(i + 1) * image_len], g, chunk)
-            });
+            for (image, chunk) in input
+                .chunks_exact(image_len)
+                .zip(cols.chunks_exact_mut(p * k))
+            {
+                im2col(image, g, chunk);
+            }
             let mut xhat = take(n * p * c);
             matmul(
                 &mut xhat,
@@ -282,20 +289,70 @@ impl ConvBlockOp {
                 }
             }
         }
-        let saved = Saved { layers, acts };
+        (flat, Saved { layers, acts })
+    }
+
+    /// The forward pass of `n` samples, one group per thread.
+    fn forward(&self, stacks: &[u8], params: &[f32], n: usize) -> Vec<f32> {
+        let groups = sample_groups(n);
+        let run = |r: &std::ops::Range<usize>| {
+            let group = &stacks[r.start * STACK_BYTES..r.end * STACK_BYTES];
+            self.forward_group(group, params, r.len())
+        };
+        let results: Vec<(Vec<f32>, Saved)> = match groups.len() {
+            1 => groups.iter().map(run).collect(),
+            _ => groups.par_iter().map(run).collect(),
+        };
+        let mut flat = Vec::with_capacity(n * self.out_features());
+        let mut saved = Vec::with_capacity(groups.len());
+        for (r, (part, group)) in groups.into_iter().zip(results) {
+            flat.extend_from_slice(&part);
+            saved.push((r, group));
+        }
         if self.keep {
             *self.saved.lock().expect("conv block state poisoned") = saved;
         } else {
-            saved.recycle();
+            saved.into_iter().for_each(|(_, s)| s.recycle());
         }
-        Ok(flat)
+        flat
     }
 
-    fn backward(&self, params: &[f32], grad_out: &[f32], n: usize) -> Result<Vec<f32>> {
+    /// Values of one sample's output.
+    fn out_features(&self) -> usize {
+        let last = self.layers[3];
+        last.c_out * last.positions()
+    }
+
+    /// The parameters' gradient from every group's kept forward pass, one group per thread.
+    fn backward(&self, params: &[f32], grad_out: &[f32]) -> Result<Vec<f32>> {
         let saved = self.saved.lock().expect("conv block state poisoned");
-        if saved.layers.len() != 4 {
+        if saved.is_empty() {
             candle_core::bail!("conv block: backward without a kept forward pass");
         }
+        let per = self.out_features();
+        let run = |(r, s): &(std::ops::Range<usize>, Saved)| {
+            self.backward_group(s, params, &grad_out[r.start * per..r.end * per], r.len())
+        };
+        let parts: Vec<Vec<f32>> = match saved.len() {
+            1 => saved.iter().map(run).collect(),
+            _ => saved.par_iter().map(run).collect(),
+        };
+        let mut parts = parts.into_iter();
+        let mut total = parts.next().expect("one group at least");
+        for part in parts {
+            total.iter_mut().zip(&part).for_each(|(t, &p)| *t += p);
+        }
+        Ok(total)
+    }
+
+    /// The parameters' gradient from one group of `n` samples, on this thread.
+    fn backward_group(
+        &self,
+        saved: &Saved,
+        params: &[f32],
+        grad_out: &[f32],
+        n: usize,
+    ) -> Vec<f32> {
         let last = self.layers[3];
         let (p, c) = (last.positions(), last.c_out);
         // PyTorch's flattening [N, C, P] → channels last [N, P, C].
@@ -408,14 +465,18 @@ impl ConvBlockOp {
                 View::transposed(&w, c),
             );
             let mut d_input = take(n * g.side_in * g.side_in * g.c_in);
-            for_samples(&mut d_input, g.side_in * g.side_in * g.c_in, |i, image| {
-                col2im(&d_cols[i * p * k..(i + 1) * p * k], *g, image)
-            });
+            let image_len = g.side_in * g.side_in * g.c_in;
+            for (image, chunk) in d_input
+                .chunks_exact_mut(image_len)
+                .zip(d_cols.chunks_exact(p * k))
+            {
+                col2im(chunk, *g, image);
+            }
             give(d_cols);
             give(std::mem::replace(&mut grad, d_input));
         }
         give(grad);
-        Ok(grad_params)
+        grad_params
     }
 }
 
@@ -434,7 +495,7 @@ impl Saved {
 impl Drop for ConvBlockOp {
     fn drop(&mut self) {
         let saved = std::mem::take(self.saved.get_mut().expect("conv block state poisoned"));
-        saved.recycle();
+        saved.into_iter().for_each(|(_, s)| s.recycle());
     }
 }
 
@@ -466,7 +527,7 @@ impl CustomOp2 for ConvBlockOp {
                 l1.dims()
             );
         }
-        let flat = self.forward(&stacks[start..end], params, n)?;
+        let flat = self.forward(&stacks[start..end], params, n);
         let last = self.layers[3];
         let shape = Shape::from((n, last.c_out * last.positions()));
         Ok((CpuStorage::F32(flat), shape))
@@ -474,12 +535,11 @@ impl CustomOp2 for ConvBlockOp {
 
     fn bwd(
         &self,
-        stacks: &Tensor,
+        _stacks: &Tensor,
         params: &Tensor,
         _res: &Tensor,
         grad_res: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>)> {
-        let n = stacks.dim(0)?;
         let grad_res = grad_res.contiguous()?;
         let params_c = params.contiguous()?;
         let (gs, gl) = grad_res.storage_and_layout();
@@ -487,7 +547,7 @@ impl CustomOp2 for ConvBlockOp {
         let (Storage::Cpu(gs), Storage::Cpu(ps)) = (&*gs, &*ps) else {
             candle_core::bail!("conv block: backward on a non-CPU device");
         };
-        let grad = self.backward(f32_slice(ps, pl)?, f32_slice(gs, gl)?, n)?;
+        let grad = self.backward(f32_slice(ps, pl)?, f32_slice(gs, gl)?)?;
         Ok((
             None,
             Some(Tensor::from_vec(grad, params.shape(), params.device())?),

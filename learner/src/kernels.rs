@@ -1,30 +1,11 @@
 //! Dense kernels shared by the fused CPU ops.
 
-use gemm::Parallelism;
-
-fn parallelism() -> Parallelism {
-    match candle_core::utils::get_num_threads() {
-        0 | 1 => Parallelism::None,
-        n => Parallelism::Rayon(n),
-    }
-}
-
-/// Runs `f(i, chunk)` on every `chunk_len`-long chunk of `data` (one per sample), spread over
-/// the threads candle and gemm use when there are several.
-pub fn for_samples<F>(data: &mut [f32], chunk_len: usize, f: F)
-where
-    F: Fn(usize, &mut [f32]) + Sync,
-{
-    if candle_core::utils::get_num_threads() > 1 {
-        use rayon::prelude::*;
-        data.par_chunks_exact_mut(chunk_len)
-            .enumerate()
-            .for_each(|(i, chunk)| f(i, chunk));
-    } else {
-        data.chunks_exact_mut(chunk_len)
-            .enumerate()
-            .for_each(|(i, chunk)| f(i, chunk));
-    }
+/// The batch `0..n` split into one contiguous group of samples per thread candle and gemm
+/// use (each group then runs single-threaded; per-sample normalisation keeps the groups
+/// independent).
+pub fn sample_groups(n: usize) -> Vec<std::ops::Range<usize>> {
+    let t = candle_core::utils::get_num_threads().clamp(1, n.max(1));
+    (0..t).map(|i| i * n / t..(i + 1) * n / t).collect()
 }
 
 /// A row-major or transposed view of a matrix: element (i, j) at `i·rs + j·cs`.
@@ -55,7 +36,7 @@ impl View<'_> {
     }
 }
 
-/// `dst[m, n] = a[m, k] · b[k, n]` (dst row-major, overwritten).
+/// `dst[m, n] = a[m, k] · b[k, n]` (dst row-major, overwritten), on the calling thread.
 pub fn matmul(dst: &mut [f32], m: usize, n: usize, k: usize, a: View, b: View) {
     assert!(dst.len() >= m * n);
     let last = |v: &View, rows: usize, cols: usize| {
@@ -84,13 +65,13 @@ pub fn matmul(dst: &mut [f32], m: usize, n: usize, k: usize, a: View, b: View) {
             false,
             false,
             false,
-            parallelism(),
+            gemm::Parallelism::None,
         );
     }
 }
 
 /// Most buffers the pool keeps.
-const POOL_BUFFERS: usize = 48;
+const POOL_BUFFERS: usize = 160;
 
 /// Large `f32` buffers kept between passes, so a pass neither zeroes nor faults in fresh
 /// memory for every intermediate.
