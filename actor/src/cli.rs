@@ -56,6 +56,12 @@ pub struct EvalArgs {
     /// Append the result to the run's eval.csv.
     #[arg(long)]
     pub record: bool,
+    /// Evaluate every checkpoint of the run not yet in eval.csv, appending each.
+    #[arg(long, conflicts_with = "checkpoint")]
+    pub all: bool,
+    /// With --all: keep watching for new checkpoints until SIGINT or SIGTERM.
+    #[arg(long, requires = "all")]
+    pub watch: bool,
     /// Print one JSON object instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -154,6 +160,27 @@ pub fn run(cli: Cli) -> Result<()> {
             }
         }
         Command::Render(args) => render(&args)?,
+        Command::Eval(args) if args.all => {
+            if !args.run_dir.is_dir() {
+                anyhow::bail!("no run directory {}", args.run_dir.display());
+            }
+            let stop = crate::signals::stop_requested();
+            let made = eval::evaluate_all(
+                &args.run_dir,
+                args.episodes,
+                args.seed,
+                args.batch as usize,
+                args.watch,
+                &|| stop.load(std::sync::atomic::Ordering::Relaxed),
+            )?;
+            if args.json {
+                println!("{}", serde_json::to_string(&made)?);
+            } else {
+                for e in &made {
+                    print!("{}", e.to_table());
+                }
+            }
+        }
         Command::Eval(args) => {
             let path = eval::resolve_checkpoint(&args.run_dir, &args.checkpoint)?;
             let (policy, map, updates) = eval::load_policy(&path)?;

@@ -296,6 +296,71 @@ pub fn record(run_dir: &Path, map: MapName, evaluation: &Evaluation) -> Result<(
     Ok(())
 }
 
+/// The update counts already in the run's `eval.csv`.
+pub fn recorded_updates(run_dir: &Path) -> Result<Vec<u64>> {
+    let path = run_dir.join("eval.csv");
+    if !path.exists() {
+        return Ok(Vec::new());
+    }
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("cannot read {}", path.display()))?;
+    Ok(text
+        .lines()
+        .skip(1)
+        .filter_map(|l| l.split(',').next()?.parse().ok())
+        .collect())
+}
+
+/// Evaluates, oldest first, every checkpoint of the run that `eval.csv` does not hold yet
+/// (found by the update count in its name, so an evaluated checkpoint is never opened again),
+/// appending each result; with `watch`, keeps looking every 5 s until `stop` says so.
+/// Returns the evaluations made.
+pub fn evaluate_all(
+    run_dir: &Path,
+    episodes: u64,
+    seed: u64,
+    batch: usize,
+    watch: bool,
+    stop: &dyn Fn() -> bool,
+) -> Result<Vec<Evaluation>> {
+    let mut made = Vec::new();
+    loop {
+        let done = recorded_updates(run_dir)?;
+        for (updates, path) in proto::run_files::list_checkpoints(run_dir)? {
+            if done.contains(&updates) {
+                continue;
+            }
+            if stop() {
+                return Ok(made);
+            }
+            let (policy, map, updates) = load_policy(&path)?;
+            let results = play_greedy(&policy, map, episodes, seed, batch)?;
+            let evaluation = score(map, &path, updates, &results);
+            record(run_dir, map, &evaluation)?;
+            tracing::info!(
+                "checkpoint of {updates} updates: {:.1}% of {episodes} greedy episodes ({})",
+                100.0 * evaluation.success_rate,
+                evaluation
+                    .targets
+                    .iter()
+                    .map(|t| format!("{} {:.0}%", t.name, 100.0 * t.success_rate))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            );
+            made.push(evaluation);
+        }
+        if !watch {
+            return Ok(made);
+        }
+        for _ in 0..50 {
+            if stop() {
+                return Ok(made);
+            }
+            std::thread::sleep(std::time::Duration::from_millis(100));
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -13,5 +13,6 @@ pub mod cli;
 pub mod eval;
 pub mod picture;
 pub mod random_agent;
+pub mod signals;
 pub mod sim;
 pub mod stats;

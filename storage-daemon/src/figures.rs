@@ -89,7 +89,103 @@ pub fn draw_all(run_dir: &Path) -> Result<Vec<PathBuf>> {
     if run_dir.join(CSV_FILE).exists() {
         written.extend(storage_figures(run_dir, &plots)?);
     }
+    if run_dir.join(LEARNER_CSV).exists() {
+        written.extend(learner_figures(run_dir, &plots)?);
+    }
+    if run_dir.join(EVAL_CSV).exists() {
+        written.push(eval_figure(run_dir, &plots)?);
+    }
     Ok(written)
+}
+
+/// The learner's metrics file (written by the learner).
+pub const LEARNER_CSV: &str = "learner.csv";
+/// The evaluations of the run's checkpoints (written by `actor eval`).
+pub const EVAL_CSV: &str = "eval.csv";
+
+/// One series per column of `table`, against column `x`.
+pub fn column_series(table: &Table, x: &str, columns: &[(&str, &str)]) -> Result<Vec<Series>> {
+    let xi = table.column(x)?;
+    columns
+        .iter()
+        .map(|(name, column)| {
+            let yi = table.column(column)?;
+            Ok(Series {
+                name: name.to_string(),
+                points: table
+                    .rows()
+                    .iter()
+                    .map(|r| (Table::number(r, xi), Table::number(r, yi)))
+                    .collect(),
+                spread: None,
+            })
+        })
+        .collect()
+}
+
+/// The learner's losses, speed and policy lag against updates.
+pub fn learner_figures(run_dir: &Path, plots: &Path) -> Result<Vec<PathBuf>> {
+    let table = Table::read(&run_dir.join(LEARNER_CSV))?;
+    let mut written = Vec::new();
+    for (file, title, y_label, columns) in [
+        (
+            "learner_losses.png",
+            "learner losses (mean per update)",
+            "loss",
+            &[
+                ("value", "loss_value"),
+                ("policy", "loss_policy"),
+                ("supcon", "loss_supcon"),
+            ][..],
+        ),
+        (
+            "learner_speed.png",
+            "learner updates per second",
+            "updates/s",
+            &[("updates/s", "episodes_per_s")][..],
+        ),
+        (
+            "policy_lag.png",
+            "policy lag (learner version - behaviour version)",
+            "weights versions",
+            &[("mean", "policy_lag_mean"), ("max", "policy_lag_max")][..],
+        ),
+    ] {
+        let chart = Chart {
+            title: title.into(),
+            x_label: "learner updates".into(),
+            y_label: y_label.into(),
+            series: column_series(&table, "updates", columns)?,
+            y_range: None,
+        };
+        let path = plots.join(file);
+        chart.save(&path)?;
+        written.push(path);
+    }
+    Ok(written)
+}
+
+/// Greedy success of each evaluated checkpoint, overall and per target.
+pub fn eval_figure(run_dir: &Path, plots: &Path) -> Result<PathBuf> {
+    let table = Table::read(&run_dir.join(EVAL_CSV))?;
+    let targets: Vec<(String, String)> = table
+        .header
+        .iter()
+        .filter_map(|h| h.strip_prefix("sr_"))
+        .map(|name| (name.to_string(), format!("sr_{name}")))
+        .collect();
+    let mut columns = vec![("overall", "success_rate")];
+    columns.extend(targets.iter().map(|(n, c)| (n.as_str(), c.as_str())));
+    let chart = Chart {
+        title: "greedy success rate of each checkpoint".into(),
+        x_label: "learner updates".into(),
+        y_label: "success rate".into(),
+        series: column_series(&table, "updates", &columns)?,
+        y_range: Some((0.0, 1.0)),
+    };
+    let path = plots.join("eval_success.png");
+    chart.save(&path)?;
+    Ok(path)
 }
 
 /// The storage diagnostics, one figure per measure, one line per target.
@@ -171,8 +267,22 @@ mod tests {
         assert_eq!(series.len(), 2);
         assert_eq!(series[1].name, "Skull");
         assert_eq!(series[1].points, vec![(0.0, 0.0), (50.0, 0.05)]);
+        std::fs::write(
+            dir.join(EVAL_CSV),
+            "updates,episodes,success_rate,ci_low,ci_high,sr_Card,sr_Skull\n\
+             5000,500,0.1,0.08,0.13,0.2,0.0\n10000,500,0.3,0.26,0.34,0.5,0.1\n",
+        )
+        .unwrap();
+        let eval = Table::read(&dir.join(EVAL_CSV)).unwrap();
+        let curves = column_series(
+            &eval,
+            "updates",
+            &[("overall", "success_rate"), ("Skull", "sr_Skull")],
+        )
+        .unwrap();
+        assert_eq!(curves[1].points, vec![(5000.0, 0.0), (10000.0, 0.1)]);
         let written = draw_all(&dir).unwrap();
-        assert_eq!(written.len(), 5);
+        assert_eq!(written.len(), 6);
         for path in written {
             let img = image::open(&path).unwrap();
             assert_eq!(
