@@ -28,6 +28,7 @@ usage: deploy/run.sh [options]
   --checkpoint-every N    learner updates between checkpoints (default 5000)
   --capacity N            goal storage capacity (default 100000)
   --warmup N              goal states before learning starts (default 1000)
+  --snapshot-secs N       seconds between goal-storage snapshots (default 60)
   --seed S                seed of the network and the actors (default 1)
   --run-dir DIR           where the run's files go (default runs/<map>-<method>-<time>)
   --resume                continue the run in --run-dir from its checkpoint and snapshot
@@ -54,6 +55,7 @@ LEARNER_THREADS=1
 CHECKPOINT_EVERY=5000
 CAPACITY=100000
 WARMUP=1000
+SNAPSHOT_SECS=60
 SEED=1
 RUN_DIR=""
 RESUME=0
@@ -79,6 +81,7 @@ while [[ $# -gt 0 ]]; do
     --checkpoint-every) need "$@"; count "$1" "$2"; CHECKPOINT_EVERY="$2"; shift 2 ;;
     --capacity) need "$@"; count "$1" "$2"; CAPACITY="$2"; shift 2 ;;
     --warmup) need "$@"; count "$1" "$2"; WARMUP="$2"; shift 2 ;;
+    --snapshot-secs) need "$@"; count "$1" "$2"; SNAPSHOT_SECS="$2"; shift 2 ;;
     --seed) need "$@"; count "$1" "$2"; SEED="$2"; shift 2 ;;
     --run-dir) need "$@"; RUN_DIR="$2"; shift 2 ;;
     --resume) RESUME=1; shift ;;
@@ -133,7 +136,7 @@ for b in actor storage-daemon learner; do
 done
 
 DAEMON_ARGS=(run --run-dir "$RUN_DIR" --prefix "$PREFIX" --map "$MAP" --method "$METHOD"
-    --capacity "$CAPACITY" --warmup "$WARMUP" --seed "$SEED")
+    --capacity "$CAPACITY" --warmup "$WARMUP" --seed "$SEED" --snapshot-secs "$SNAPSHOT_SECS")
 LEARNER_ARGS=(run --run-dir "$RUN_DIR" --prefix "$PREFIX" --map "$MAP" --method "$METHOD"
     --updates "$UPDATES" --checkpoint-every "$CHECKPOINT_EVERY" --seed "$SEED")
 [[ "$RESUME" -eq 1 ]] && LEARNER_ARGS+=(--resume)

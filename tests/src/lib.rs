@@ -20,7 +20,7 @@ fn target_dir() -> PathBuf {
 }
 
 /// The packages whose binaries the tests start.
-const PACKAGES: [&str; 2] = ["actor", "storage-daemon"];
+const PACKAGES: [&str; 3] = ["actor", "storage-daemon", "learner"];
 
 fn build_once() {
     static BUILT: OnceLock<()> = OnceLock::new();
@@ -59,19 +59,24 @@ pub fn run(name: &str, args: &[&str]) -> Output {
         .expect("start the binary")
 }
 
-/// A project binary started by a test, its stdout and stderr going to `log`; killed (SIGKILL)
-/// and reaped when dropped, so a failing test leaves no process behind.
+/// A process started by a test, its stdout and stderr going to `log`; stopped and reaped when
+/// dropped, so a failing test leaves no process behind.
 pub struct Process {
     child: Option<Child>,
     log: PathBuf,
 }
 
 impl Process {
-    /// Starts `name` with `args`, logging to `log`.
+    /// Starts the project binary `name` with `args`, logging to `log`.
     pub fn start(name: &str, args: &[&str], log: &Path) -> Process {
+        Process::start_program(&binary(name), args, log)
+    }
+
+    /// Starts `program` with `args`, logging to `log`.
+    pub fn start_program(program: &Path, args: &[&str], log: &Path) -> Process {
         let out = std::fs::File::create(log).expect("create the log");
         let err = out.try_clone().expect("clone the log");
-        let child = Command::new(binary(name))
+        let child = Command::new(program)
             .args(args)
             .stdout(Stdio::from(out))
             .stderr(Stdio::from(err))
@@ -117,8 +122,18 @@ impl Process {
 }
 
 impl Drop for Process {
+    /// SIGTERM first (run.sh then stops the processes it started), SIGKILL after 20 s.
     fn drop(&mut self) {
         if let Some(child) = &mut self.child {
+            // SAFETY: kill(2) on our unreaped child.
+            unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+            let deadline = Instant::now() + Duration::from_secs(20);
+            while Instant::now() < deadline {
+                if let Ok(Some(_)) = child.try_wait() {
+                    return;
+                }
+                std::thread::sleep(Duration::from_millis(20));
+            }
             let _ = child.kill();
             let _ = child.wait();
         }

@@ -1,0 +1,273 @@
+//! The learner as a real process: rollouts published from this test over iceoryx2 (as actors
+//! would), its weights read back (as actors would) and compared with its checkpoints.
+
+use std::path::Path;
+use std::time::Duration;
+
+use candle_core::Device;
+use iceoryx2::prelude::*;
+use learner::{ModelConfig, Policy, SeededInit};
+use proto::rollout::Rollout;
+use proto::run_files::{checkpoint_path, list_checkpoints};
+use proto::weights::WeightsHeader;
+use proto::{PROTOCOL_VERSION, STACK_BYTES, ServiceNames, run_config};
+use tests::{Process, Scratch, run, unique_prefix, wait_for};
+
+const LONG: Duration = Duration::from_secs(60);
+
+struct Actor {
+    rollouts: iceoryx2::port::publisher::Publisher<ipc::Service, Rollout, ()>,
+    weights: iceoryx2::port::subscriber::Subscriber<ipc::Service, [f32], WeightsHeader>,
+    _node: Node<ipc::Service>,
+}
+
+impl Actor {
+    fn open(prefix: &str) -> Actor {
+        let names = ServiceNames::new(prefix).unwrap();
+        let node = NodeBuilder::new()
+            .config(&run_config(prefix).unwrap())
+            .create::<ipc::Service>()
+            .unwrap();
+        let weights = proto::weights::open_service(&node, &names)
+            .unwrap()
+            .subscriber_builder()
+            .create()
+            .unwrap();
+        let rollouts = proto::rollout::open_service(&node, &names)
+            .unwrap()
+            .publisher_builder()
+            .create()
+            .unwrap();
+        Actor {
+            rollouts,
+            weights,
+            _node: node,
+        }
+    }
+
+    /// A 5-step episode of instruction `episode % 4` that ends in success, its stacks filled
+    /// with a pattern of `episode`.
+    fn send(&self, version: u32, episode: u64) {
+        let mut sample = self.rollouts.loan_uninit().unwrap();
+        let out = sample.payload_mut().as_mut_ptr();
+        // SAFETY: every field of the loaned rollout is written before `assume_init`.
+        let sample = unsafe {
+            use std::ptr::addr_of_mut;
+            addr_of_mut!((*out).version).write(version);
+            addr_of_mut!((*out).actor_id).write(0);
+            addr_of_mut!((*out).episode_id).write(episode);
+            addr_of_mut!((*out).behaviour_version).write(1);
+            addr_of_mut!((*out).instruction).write((episode % 4) as u32);
+            addr_of_mut!((*out).steps).write(5);
+            let mut rewards = [0.0f32; 30];
+            rewards[..5].copy_from_slice(&[-0.01, -0.01, -0.01, -0.01, 9.99]);
+            addr_of_mut!((*out).rewards).write(rewards);
+            let mut actions = [0u8; 30];
+            actions[..5].copy_from_slice(&[2, 0, 2, 1, 2]);
+            addr_of_mut!((*out).actions).write(actions);
+            addr_of_mut!((*out).outcome).write(1);
+            addr_of_mut!((*out).reserved).write(0);
+            let obs = addr_of_mut!((*out).observations) as *mut u8;
+            for i in 0..30 * STACK_BYTES {
+                obs.add(i)
+                    .write(((i as u64 * 7 + episode * 13) % 251) as u8);
+            }
+            sample.assume_init()
+        };
+        sample.send().unwrap();
+    }
+
+    /// The newest weights once their version is at least `version`.
+    fn weights_at_least(&self, version: u64) -> (WeightsHeader, Vec<f32>) {
+        let mut last: Option<(WeightsHeader, Vec<f32>)> = None;
+        wait_for(&format!("weights version {version}"), LONG, || {
+            while let Some(s) = self.weights.receive().unwrap() {
+                last = Some((*s.user_header(), s.payload().to_vec()));
+            }
+            last.clone().filter(|(h, _)| h.weights_version >= version)
+        })
+    }
+}
+
+fn checkpoint_weights(path: &Path) -> (Vec<f32>, learner::checkpoint::Counters) {
+    let policy = Policy::new(
+        &ModelConfig::paper(4),
+        SeededInit::inference_builder(9, &Device::Cpu),
+    )
+    .unwrap();
+    let (_, counters) = learner::checkpoint::load(path, &policy, "studio-2n2h").unwrap();
+    (policy.export_flat().unwrap(), counters)
+}
+
+fn learner_args<'a>(dir: &'a str, prefix: &'a str, updates: &'a str) -> Vec<&'a str> {
+    vec![
+        "run",
+        "--run-dir",
+        dir,
+        "--prefix",
+        prefix,
+        "--method",
+        "a3c",
+        "--updates",
+        updates,
+        "--checkpoint-every",
+        "3",
+    ]
+}
+
+#[test]
+fn the_learner_trains_on_rollouts_publishes_what_it_holds_and_resumes() {
+    let scratch = Scratch::new("learner-train");
+    let prefix = unique_prefix("learner-train");
+    let dir = scratch.path().join("run");
+    let dir_s = dir.to_str().unwrap();
+    let log = scratch.path().join("learner.log");
+    let learner = Process::start("learner", &learner_args(dir_s, &prefix, "0"), &log);
+    let actor = Actor::open(&prefix);
+
+    // The initial weights reach a late subscriber from the history.
+    let (first, initial) = actor.weights_at_least(1);
+    assert_eq!((first.weights_version, first.learner_updates), (1, 0));
+    assert_eq!(first.n_params as usize, initial.len());
+
+    // A rollout of another protocol version is refused and logged; the learner goes on.
+    actor.send(PROTOCOL_VERSION + 1, 99);
+    wait_for("the refusal in the log", LONG, || {
+        learner
+            .log()
+            .contains("protocol version mismatch")
+            .then_some(())
+    });
+    for episode in 0..6 {
+        actor.send(PROTOCOL_VERSION, episode);
+    }
+    // One optimizer step per episode: version 1 + 6. The weights are read while the learner
+    // runs (a publisher that has exited takes its shared memory with it).
+    let (last, weights) = actor.weights_at_least(7);
+    assert_eq!((last.weights_version, last.learner_updates), (7, 6));
+    wait_for("the checkpoint of update 6", LONG, || {
+        (list_checkpoints(&dir).unwrap().len() == 2).then_some(())
+    });
+    assert!(learner.signal_and_wait(libc::SIGTERM).success());
+
+    // The last weights published are the checkpoint's, bit for bit, and differ from the
+    // initial ones.
+    let (saved, counters) = checkpoint_weights(&checkpoint_path(&dir, 6));
+    assert_eq!(saved, weights, "published weights are not the checkpoint's");
+    assert_eq!((counters.updates, counters.weights_version), (6, 7));
+    assert_ne!(weights, initial);
+    let listed: Vec<u64> = list_checkpoints(&dir)
+        .unwrap()
+        .iter()
+        .map(|c| c.0)
+        .collect();
+    assert_eq!(listed, [3, 6]);
+    let csv = std::fs::read_to_string(dir.join("learner.csv")).unwrap();
+    let last_row: Vec<&str> = csv.lines().last().unwrap().split(',').collect();
+    assert_eq!((last_row[1], last_row[3]), ("6", "7"), "{csv}");
+
+    // Reusing the directory without --resume is refused with one line.
+    let out = run("learner", &learner_args(dir_s, &prefix, "9"));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("--resume"), "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+
+    // --resume continues from update 6 with the checkpoint's weights.
+    let mut args = learner_args(dir_s, &prefix, "9");
+    args.push("--resume");
+    let mut resumed = Process::start("learner", &args, &scratch.path().join("resumed.log"));
+    let (header, again) = actor.weights_at_least(7);
+    assert_eq!((header.weights_version, header.learner_updates), (7, 6));
+    assert_eq!(again, saved);
+    for episode in 6..9 {
+        actor.send(PROTOCOL_VERSION, episode);
+    }
+    assert!(resumed.wait_timeout(LONG).expect("stops at 9").success());
+    assert_eq!(checkpoint_weights(&checkpoint_path(&dir, 9)).1.updates, 9);
+
+    drop(actor);
+    proto::services::remove_stale_files(&prefix).unwrap();
+}
+
+/// kill -9 loses at most what came after the last checkpoint: the resumed learner starts from
+/// it.
+#[test]
+fn after_kill_9_the_learner_resumes_from_its_last_checkpoint() {
+    let scratch = Scratch::new("learner-kill");
+    let prefix = unique_prefix("learner-kill");
+    let dir = scratch.path().join("run");
+    let dir_s = dir.to_str().unwrap();
+    let learner = Process::start(
+        "learner",
+        &learner_args(dir_s, &prefix, "0"),
+        &scratch.path().join("a.log"),
+    );
+    let actor = Actor::open(&prefix);
+    actor.weights_at_least(1);
+    for episode in 0..4 {
+        actor.send(PROTOCOL_VERSION, episode);
+    }
+    actor.weights_at_least(5);
+    assert!(!learner.signal_and_wait(libc::SIGKILL).success());
+    // Checkpoints every 3 updates: the one of update 3 survives, update 4 is lost.
+    let listed: Vec<u64> = list_checkpoints(&dir)
+        .unwrap()
+        .iter()
+        .map(|c| c.0)
+        .collect();
+    assert_eq!(listed, [3]);
+    let mut args = learner_args(dir_s, &prefix, "0");
+    args.push("--resume");
+    let resumed = Process::start("learner", &args, &scratch.path().join("b.log"));
+    wait_for("the resumed learner's weights", LONG, || {
+        resumed.log().contains("resumed from").then_some(())
+    });
+    let (header, _) = actor.weights_at_least(4);
+    assert_eq!(header.learner_updates, 3);
+    assert!(resumed.signal_and_wait(libc::SIGTERM).success());
+    drop(actor);
+    proto::services::remove_stale_files(&prefix).unwrap();
+}
+
+#[test]
+fn bad_options_and_a_missing_checkpoint_are_one_line() {
+    let scratch = Scratch::new("learner-bad");
+    let dir = scratch.path().join("run");
+    let dir_s = dir.to_str().unwrap();
+    for (args, expect, code) in [
+        (vec!["--map", "nowhere"], "unknown map `nowhere`", 2),
+        (vec!["--method", "best"], "unknown method `best`", 2),
+        (vec!["--checkpoint-every", "0"], "checkpoint-every", 2),
+        (vec!["--resume"], "holds no checkpoint", 1),
+    ] {
+        let mut all = vec!["run", "--run-dir", dir_s, "--prefix", "bad"];
+        all.extend(args.iter().copied());
+        let out = run("learner", &all);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(code), "{args:?}: {err}");
+        assert!(
+            err.contains(expect) && err.trim().lines().count() == 1,
+            "{args:?}: {err}"
+        );
+    }
+    // A truncated checkpoint is named.
+    std::fs::create_dir_all(dir.join("checkpoints")).unwrap();
+    std::fs::write(checkpoint_path(&dir, 5), b"half a file").unwrap();
+    let out = run(
+        "learner",
+        &[
+            "run",
+            "--run-dir",
+            dir_s,
+            "--prefix",
+            "bad",
+            "--resume",
+            "--check",
+        ],
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("checkpoint-0000000005.safetensors"),
+        "{err}"
+    );
+}

@@ -1,0 +1,336 @@
+//! `deploy/run.sh` end to end: the real daemon, learner, actors and evaluator on a fresh prefix.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::Duration;
+
+use tests::{Process, Scratch, binary, unique_prefix, wait_for};
+
+const LONG: Duration = Duration::from_secs(300);
+
+fn script() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/run.sh")
+}
+
+fn bin_dir() -> String {
+    let actor = binary("actor");
+    binary("learner");
+    binary("storage-daemon");
+    actor.parent().unwrap().to_str().unwrap().to_string()
+}
+
+/// A small run: 3 actors, a storage of 2,000 with a warm-up of 100, checkpoints every 50
+/// updates, 20 evaluation episodes each, a snapshot every 2 s.
+fn small_run<'a>(bin: &'a str, dir: &'a str, prefix: &'a str, updates: &'a str) -> Vec<&'a str> {
+    vec![
+        "--bin-dir",
+        bin,
+        "--run-dir",
+        dir,
+        "--prefix",
+        prefix,
+        "--updates",
+        updates,
+        "--actors",
+        "3",
+        "--warmup",
+        "100",
+        "--capacity",
+        "2000",
+        "--checkpoint-every",
+        "50",
+        "--eval-episodes",
+        "20",
+    ]
+}
+
+fn run_script(args: &[&str]) -> Output {
+    Command::new("bash")
+        .arg(script())
+        .args(args)
+        .stdin(Stdio::null())
+        .output()
+        .expect("start run.sh")
+}
+
+fn shm_files(prefix: &str) -> usize {
+    let stem = format!("lsa_{prefix}_");
+    std::fs::read_dir("/dev/shm")
+        .map(|d| {
+            d.flatten()
+                .filter(|e| e.file_name().to_string_lossy().starts_with(&stem))
+                .count()
+        })
+        .unwrap_or(0)
+}
+
+fn csv_rows(path: &Path) -> Vec<Vec<String>> {
+    std::fs::read_to_string(path)
+        .unwrap_or_default()
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(str::to_string).collect())
+        .collect()
+}
+
+#[test]
+fn a_short_run_learns_fills_the_storage_evaluates_and_stops_at_its_budget() {
+    let scratch = Scratch::new("run-short");
+    let prefix = unique_prefix("run-short");
+    let dir = scratch.path().join("run");
+    let bin = bin_dir();
+    let out = run_script(&small_run(&bin, dir.to_str().unwrap(), &prefix, "150"));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for tag in [
+        "[daemon]",
+        "[learner]",
+        "[actor 0]",
+        "[actor 2]",
+        "[eval]",
+        "[run]",
+    ] {
+        assert!(stdout.contains(tag), "no {tag} lines");
+    }
+    assert!(stdout.contains("update budget reached"), "{stdout}");
+
+    // The learner reached its budget, the actors acted with ever newer weights (the lag stays
+    // far below the version), the storage passed its warm-up.
+    let learner = csv_rows(&dir.join("learner.csv"));
+    let last = learner.last().expect("learner.csv rows");
+    let updates: u64 = last[1].parse().unwrap();
+    let version: u64 = last[3].parse().unwrap();
+    let lag_max: u64 = last[13].parse().unwrap();
+    assert!(updates >= 150, "{last:?}");
+    assert!(lag_max < version / 2, "lag {lag_max} at version {version}");
+    let inspect = Command::new(binary("storage-daemon"))
+        .args(["inspect", dir.to_str().unwrap(), "--json"])
+        .output()
+        .unwrap();
+    let j: serde_json::Value = serde_json::from_slice(&inspect.stdout).unwrap();
+    assert!(j["goal_states"].as_u64().unwrap() >= 100, "{j}");
+    assert_eq!(j["warming_up"], false);
+    assert!(j["learner_updates"].as_u64().unwrap() >= 100, "{j}");
+
+    // Every checkpoint was evaluated once, the last one included.
+    let evaluated: Vec<u64> = csv_rows(&dir.join("eval.csv"))
+        .iter()
+        .map(|r| r[0].parse().unwrap())
+        .collect();
+    assert_eq!(evaluated, [50, 100, 150], "{evaluated:?}");
+    for f in [
+        "run.json",
+        "storage-daemon.json",
+        "learner.json",
+        "storage.snapshot",
+        "plots/success_rate.png",
+        "plots/eval_success.png",
+        "plots/learner_losses.png",
+    ] {
+        assert!(dir.join(f).exists(), "no {f}");
+    }
+    let run_json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("run.json")).unwrap()).unwrap();
+    assert_eq!(
+        (run_json["actors"].as_u64(), run_json["method"].as_str()),
+        (Some(3), Some("lsa"))
+    );
+    assert_eq!(shm_files(&prefix), 0, "shared memory left behind");
+}
+
+#[test]
+fn a_bad_flag_is_one_line_and_starts_nothing() {
+    let scratch = Scratch::new("run-bad");
+    let dir = scratch.path().join("run");
+    let bin = bin_dir();
+    let base = [
+        "--bin-dir",
+        bin.as_str(),
+        "--run-dir",
+        dir.to_str().unwrap(),
+    ];
+    for (extra, expect) in [
+        (&["--map", "nowhere"][..], "unknown map `nowhere`"),
+        (&["--method", "best"][..], "unknown method `best`"),
+        (&["--actors", "0"][..], "--actors must be between 1 and 64"),
+        (&["--updates", "ten"][..], "--updates takes a whole number"),
+        (&["--wall-clock", "2d"][..], "--wall-clock takes a time"),
+        (&["--bogus"][..], "unknown option `--bogus`"),
+    ] {
+        let args: Vec<&str> = base.iter().chain(extra).copied().collect();
+        let out = run_script(&args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{extra:?}: {err}");
+        assert!(
+            err.contains(expect) && err.trim().lines().count() == 1,
+            "{extra:?}: {err}"
+        );
+        assert!(!dir.exists(), "{extra:?} created the run directory");
+    }
+}
+
+/// The newest process of the run `prefix` whose binary is `name` (found by `--prefix P` on its
+/// command line).
+fn pid_of(name: &str, prefix: &str) -> Option<i32> {
+    let mut found = None;
+    for entry in std::fs::read_dir("/proc").ok()?.flatten() {
+        let Ok(pid) = entry.file_name().to_string_lossy().parse::<i32>() else {
+            continue;
+        };
+        let Ok(cmd) = std::fs::read(entry.path().join("cmdline")) else {
+            continue;
+        };
+        let words: Vec<String> = cmd
+            .split(|&b| b == 0)
+            .map(|w| String::from_utf8_lossy(w).into_owned())
+            .collect();
+        let exe_is = words
+            .first()
+            .is_some_and(|w| w.ends_with(&format!("/{name}")));
+        if exe_is && words.iter().any(|w| w == prefix) && found.is_none_or(|f| pid > f) {
+            found = Some(pid);
+        }
+    }
+    found
+}
+
+fn kill_9(pid: i32) {
+    // SAFETY: kill(2) on a process of this test's own run, found by its unique prefix.
+    unsafe { libc::kill(pid, libc::SIGKILL) };
+}
+
+/// A run of `updates` started through run.sh in the background, with what the tests look at.
+struct Background {
+    process: Process,
+    dir: PathBuf,
+    prefix: String,
+    _scratch: Scratch,
+}
+
+impl Background {
+    fn start(tag: &str, updates: &str, extra: &[&str]) -> Background {
+        let scratch = Scratch::new(tag);
+        let prefix = unique_prefix(tag);
+        let dir = scratch.path().join("run");
+        let bin = bin_dir();
+        let script_path = script();
+        let mut all = vec![script_path.to_str().unwrap()];
+        all.extend(small_run(&bin, dir.to_str().unwrap(), &prefix, updates));
+        all.extend(extra);
+        let process = Process::start_program(Path::new("bash"), &all, &scratch.path().join("log"));
+        Background {
+            process,
+            dir,
+            prefix,
+            _scratch: scratch,
+        }
+    }
+
+    fn log(&self) -> String {
+        self.process.log()
+    }
+
+    fn updates(&self) -> u64 {
+        csv_rows(&self.dir.join("learner.csv"))
+            .last()
+            .and_then(|r| r[1].parse::<u64>().ok())
+            .unwrap_or(0)
+    }
+
+    fn wait_for_log(&self, what: &str) {
+        wait_for(what, LONG, || self.log().contains(what).then_some(()));
+    }
+
+    /// Waits for the run to end at its budget and checks it left nothing behind.
+    fn finishes(&mut self, updates: u64) -> String {
+        let status = self
+            .process
+            .wait_timeout(LONG)
+            .expect("the run ends at its budget");
+        let text = self.log();
+        assert!(status.success(), "{text}");
+        assert!(text.contains("update budget reached"), "{text}");
+        assert!(self.updates() >= updates);
+        assert_eq!(shm_files(&self.prefix), 0, "shared memory left behind");
+        text
+    }
+
+    fn inspect(&self) -> serde_json::Value {
+        let out = Command::new(binary("storage-daemon"))
+            .args(["inspect", self.dir.to_str().unwrap(), "--json"])
+            .output()
+            .unwrap();
+        serde_json::from_slice(&out.stdout).unwrap_or(serde_json::Value::Null)
+    }
+}
+
+fn total_collected(j: &serde_json::Value) -> u64 {
+    j["targets"]
+        .as_array()
+        .map(|t| t.iter().map(|t| t["collected"].as_u64().unwrap_or(0)).sum())
+        .unwrap_or(0)
+}
+
+/// kill -9 of an actor: run.sh restarts it (and says so), and the run ends at its budget.
+#[test]
+fn a_killed_actor_is_restarted_and_the_run_goes_on() {
+    let mut run = Background::start("kill-actor", "250", &[]);
+    wait_for("training to start", LONG, || {
+        (run.updates() > 0).then_some(())
+    });
+    let actor = wait_for("an actor", LONG, || pid_of("actor", &run.prefix));
+    kill_9(actor);
+    run.wait_for_log("exited with status 137; restarting it");
+    // What the daemon had counted after the kill is still counted at the end.
+    let before = total_collected(&run.inspect());
+    run.finishes(250);
+    assert!(total_collected(&run.inspect()) >= before);
+}
+
+/// kill -9 of the daemon: restarted from its snapshot, with at least the snapshot's counts.
+#[test]
+fn a_killed_daemon_comes_back_from_its_snapshot() {
+    let mut run = Background::start("kill-daemon", "300", &[]);
+    let snapshot = wait_for("a snapshot past warm-up", LONG, || {
+        let j = run.inspect();
+        (j["warming_up"] == false).then_some(j)
+    });
+    let daemon = wait_for("the daemon", LONG, || pid_of("storage-daemon", &run.prefix));
+    kill_9(daemon);
+    run.wait_for_log("restarting it from its snapshot");
+    run.wait_for_log("restored");
+    run.finishes(300);
+    let (end, start) = (total_collected(&run.inspect()), total_collected(&snapshot));
+    assert!(end >= start, "counts went back: {end} < {start}");
+}
+
+/// kill -9 of the learner: resumed from its last checkpoint; the update count continues from it.
+#[test]
+fn a_killed_learner_resumes_from_its_checkpoint() {
+    let mut run = Background::start("kill-learner", "300", &[]);
+    wait_for("a checkpoint", LONG, || {
+        (proto::run_files::list_checkpoints(&run.dir).ok()?.len() >= 2).then_some(())
+    });
+    let learner = wait_for("the learner", LONG, || pid_of("learner", &run.prefix));
+    kill_9(learner);
+    run.wait_for_log("resuming it from its last checkpoint");
+    run.wait_for_log("resumed from");
+    let text = run.finishes(300);
+    assert!(text.contains("resumed from"), "{text}");
+}
+
+/// Two runs on different maps and prefixes at once: both finish, and neither refuses a message
+/// of the other (a crossed channel would show as refused rollouts or labels).
+#[test]
+fn two_runs_side_by_side_do_not_see_each_other() {
+    let mut a = Background::start("side-a", "100", &["--map", "studio"]);
+    let mut b = Background::start("side-b", "100", &["--map", "studio-8n", "--method", "gdan"]);
+    let (ta, tb) = (a.finishes(100), b.finishes(100));
+    for text in [ta, tb] {
+        assert!(!text.contains("refused"), "{text}");
+    }
+}
