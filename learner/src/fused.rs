@@ -71,8 +71,8 @@ struct LayerSaved {
     rstd: Vec<f32>,
 }
 
-/// What a forward pass keeps: per layer, and every activation (`acts[0]` the scaled input,
-/// `acts[l + 1]` the output of layer l, channels last).
+/// What a forward pass keeps: per layer, and the output of each layer (`acts[l]`, channels
+/// last).
 #[derive(Default)]
 struct Saved {
     layers: Vec<LayerSaved>,
@@ -103,10 +103,16 @@ impl ConvBlockOp {
 }
 
 /// im2col of one sample for a 3×3 stride-2 pad-1 conv: `image` `[S, S, C]` → `cols`
-/// `[P, 9·C]`. For a given kernel row the three kernel columns read three neighbouring input
-/// pixels, so each kernel row is one contiguous copy of 3·C values away from the border.
-fn im2col(image: &[f32], g: Geometry, cols: &mut [f32]) {
+/// `[P, 9·C]`, each value converted by `value` (the observation's bytes are scaled to [0, 1]
+/// here). For a given kernel row the three kernel columns read three neighbouring input
+/// pixels, so each kernel row is one contiguous run of 3·C values away from the border.
+fn im2col<T: Copy>(image: &[T], g: Geometry, cols: &mut [f32], value: impl Fn(T) -> f32) {
     let (s, so, c) = (g.side_in, g.side_out, g.c_in);
+    let copy = |dst: &mut [f32], src: &[T]| {
+        for (d, &v) in dst.iter_mut().zip(src) {
+            *d = value(v);
+        }
+    };
     for (row, dst) in cols.chunks_exact_mut(9 * c).enumerate() {
         let (oh, ow) = (row / so, row % so);
         for (kh, seg) in dst.chunks_exact_mut(3 * c).enumerate() {
@@ -118,13 +124,13 @@ fn im2col(image: &[f32], g: Geometry, cols: &mut [f32]) {
             let line = &image[ih * s * c..(ih + 1) * s * c];
             let iw0 = (2 * ow).wrapping_sub(1);
             if iw0 < s && iw0 + 2 < s {
-                seg.copy_from_slice(&line[iw0 * c..(iw0 + 3) * c]);
+                copy(seg, &line[iw0 * c..(iw0 + 3) * c]);
                 continue;
             }
             for (kw, chunk) in seg.chunks_exact_mut(c).enumerate() {
                 let iw = (2 * ow + kw).wrapping_sub(1);
                 if iw < s {
-                    chunk.copy_from_slice(&line[iw * c..(iw + 1) * c]);
+                    copy(chunk, &line[iw * c..(iw + 1) * c]);
                 } else {
                     chunk.fill(0.0);
                 }
@@ -189,9 +195,15 @@ fn gemm_to_kernel(d: &[f32], g: Geometry, out: &mut [f32]) {
     }
 }
 
-/// Per-sample, per-channel normalisation of `y` `[N·P, C]` in place (to x̂), returning the
-/// inverse standard deviations `[N, C]`.
-fn normalise(y: &mut [f32], n: usize, p: usize, c: usize) -> Vec<f32> {
+/// Per-sample, per-channel normalisation of `y` `[N·P, C]` in place (to x̂), with the layer's
+/// output `relu(γ·x̂ + β)` written to `out` in the same pass; returns the inverse standard
+/// deviations `[N, C]`.
+fn normalise(
+    y: &mut [f32],
+    out: &mut [f32],
+    (gamma, beta): (&[f32], &[f32]),
+    (n, p, c): (usize, usize, usize),
+) -> Vec<f32> {
     let mut rstd = vec![0.0; n * c];
     let mut mean = vec![0.0f32; c];
     let mut var = vec![0.0f32; c];
@@ -214,9 +226,18 @@ fn normalise(y: &mut [f32], n: usize, p: usize, c: usize) -> Vec<f32> {
         for (r, &s) in r.iter_mut().zip(&var) {
             *r = 1.0 / (s / p as f32 + NORM_EPS as f32).sqrt();
         }
-        for row in block.chunks_exact_mut(c) {
-            for ((v, &m), &r) in row.iter_mut().zip(&mean).zip(r.iter()) {
+        let out_block = &mut out[sample * p * c..(sample + 1) * p * c];
+        for (row, o_row) in block.chunks_exact_mut(c).zip(out_block.chunks_exact_mut(c)) {
+            for (((((v, o), &m), &r), &ga), &be) in row
+                .iter_mut()
+                .zip(o_row)
+                .zip(&mean)
+                .zip(r.iter())
+                .zip(gamma)
+                .zip(beta)
+            {
                 *v = (*v - m) * r;
+                *o = (ga * *v + be).max(0.0);
             }
         }
     }
@@ -227,20 +248,20 @@ impl ConvBlockOp {
     /// The forward pass of one group of `n` samples on this thread: the flattened output and
     /// what the backward needs.
     fn forward_group(&self, stacks: &[u8], params: &[f32], n: usize) -> (Vec<f32>, Saved) {
-        // The observation, scaled to [0, 1], channels last.
+        // The observation's bytes, channels last.
         let plane = OBS_HEIGHT * OBS_WIDTH;
-        let mut x = take(n * STACK_BYTES);
+        let mut pixels = vec![0u8; n * STACK_BYTES];
         for (src, dst) in stacks
             .chunks_exact(STACK_BYTES)
-            .zip(x.chunks_exact_mut(STACK_BYTES))
+            .zip(pixels.chunks_exact_mut(STACK_BYTES))
         {
-            for (pos, px) in dst.chunks_exact_mut(STACK_CHANNELS).enumerate() {
-                for (ch, v) in px.iter_mut().enumerate() {
-                    *v = f32::from(src[ch * plane + pos]) * (1.0 / 255.0);
+            for (ch, src_plane) in src.chunks_exact(plane).enumerate() {
+                for (pos, &v) in src_plane.iter().enumerate() {
+                    dst[pos * STACK_CHANNELS + ch] = v;
                 }
             }
         }
-        let mut acts = vec![x];
+        let mut acts: Vec<Vec<f32>> = Vec::with_capacity(4);
         let mut layers = Vec::with_capacity(4);
         let mut offset = 0;
         for g in self.layers {
@@ -250,13 +271,19 @@ impl ConvBlockOp {
             let beta = &params[offset + c * k + c..offset + g.n_params()];
             offset += g.n_params();
             let mut cols = take(n * p * k);
-            let input = acts.last().expect("input");
             let image_len = g.side_in * g.side_in * g.c_in;
-            for (image, chunk) in input
-                .chunks_exact(image_len)
-                .zip(cols.chunks_exact_mut(p * k))
-            {
-                im2col(image, g, chunk);
+            let chunks = cols.chunks_exact_mut(p * k);
+            match acts.last() {
+                None => {
+                    for (image, chunk) in pixels.chunks_exact(image_len).zip(chunks) {
+                        im2col(image, g, chunk, |v| f32::from(v) * (1.0 / 255.0));
+                    }
+                }
+                Some(input) => {
+                    for (image, chunk) in input.chunks_exact(image_len).zip(chunks) {
+                        im2col(image, g, chunk, |v| v);
+                    }
+                }
             }
             let mut xhat = take(n * p * c);
             matmul(
@@ -267,13 +294,8 @@ impl ConvBlockOp {
                 View::row_major(&cols, k),
                 View::row_major(&w, c),
             );
-            let rstd = normalise(&mut xhat, n, p, c);
             let mut out = take(n * p * c);
-            for (o_row, x_row) in out.chunks_exact_mut(c).zip(xhat.chunks_exact(c)) {
-                for (((o, &xh), &ga), &be) in o_row.iter_mut().zip(x_row).zip(gamma).zip(beta) {
-                    *o = (ga * xh + be).max(0.0);
-                }
-            }
+            let rstd = normalise(&mut xhat, &mut out, (gamma, beta), (n, p, c));
             acts.push(out);
             layers.push(LayerSaved { cols, xhat, rstd });
         }
@@ -376,53 +398,47 @@ impl ConvBlockOp {
         }
         for (l, g) in self.layers.iter().enumerate().rev() {
             let s = &saved.layers[l];
-            let out = &saved.acts[l + 1];
+            let out = &saved.acts[l];
             let (p, k, c) = (g.positions(), g.k(), g.c_out);
             let offset = offsets[l];
             let gamma = &params[offset + c * k..offset + c * k + c];
             let (d_kernel, rest) = grad_params[offset..offset + g.n_params()].split_at_mut(c * k);
             let (d_gamma, d_beta) = rest.split_at_mut(c);
-            // Through ReLU, scale and shift: dz, then dγ, dβ and dx̂ = dz·γ (in place).
-            for ((d_row, o_row), x_row) in grad
-                .chunks_exact_mut(c)
-                .zip(out.chunks_exact(c))
-                .zip(s.xhat.chunks_exact(c))
-            {
-                for (((((d, &o), &xh), dg), db), &ga) in d_row
-                    .iter_mut()
-                    .zip(o_row)
-                    .zip(x_row)
-                    .zip(d_gamma.iter_mut())
-                    .zip(d_beta.iter_mut())
-                    .zip(gamma)
-                {
-                    let dz = if o > 0.0 { *d } else { 0.0 };
-                    *dg += dz * xh;
-                    *db += dz;
-                    *d = dz * ga;
-                }
-            }
-            // Through the normalisation, per sample and channel:
+            // Per sample: through ReLU, scale and shift (dz; dγ, dβ; dx̂ = dz·γ in place, and
+            // the sums of dx̂ and dx̂·x̂ per channel), then through the normalisation:
             // dy = rstd·(dx̂ − mean(dx̂) − x̂·mean(dx̂·x̂)).
             let mut mean_d = vec![0.0f32; c];
             let mut mean_dx = vec![0.0f32; c];
             let inv_p = 1.0 / p as f32;
-            for ((d_block, x_block), rstd) in grad
+            for (((d_block, o_block), x_block), rstd) in grad
                 .chunks_exact_mut(p * c)
+                .zip(out.chunks_exact(p * c))
                 .zip(s.xhat.chunks_exact(p * c))
                 .zip(s.rstd.chunks_exact(c))
             {
                 mean_d.fill(0.0);
                 mean_dx.fill(0.0);
-                for (d_row, x_row) in d_block.chunks_exact(c).zip(x_block.chunks_exact(c)) {
-                    for (((md, mdx), &d), &xh) in mean_d
+                for ((d_row, o_row), x_row) in d_block
+                    .chunks_exact_mut(c)
+                    .zip(o_block.chunks_exact(c))
+                    .zip(x_block.chunks_exact(c))
+                {
+                    for (((((((d, &o), &xh), dg), db), &ga), md), mdx) in d_row
                         .iter_mut()
-                        .zip(mean_dx.iter_mut())
-                        .zip(d_row)
+                        .zip(o_row)
                         .zip(x_row)
+                        .zip(d_gamma.iter_mut())
+                        .zip(d_beta.iter_mut())
+                        .zip(gamma)
+                        .zip(mean_d.iter_mut())
+                        .zip(mean_dx.iter_mut())
                     {
-                        *md += d;
-                        *mdx += d * xh;
+                        let dz = if o > 0.0 { *d } else { 0.0 };
+                        *dg += dz * xh;
+                        *db += dz;
+                        *d = dz * ga;
+                        *md += *d;
+                        *mdx += *d * xh;
                     }
                 }
                 mean_d.iter_mut().for_each(|m| *m *= inv_p);
