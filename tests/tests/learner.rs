@@ -271,3 +271,62 @@ fn bad_options_and_a_missing_checkpoint_are_one_line() {
         "{err}"
     );
 }
+
+/// `learner bench --json` measures every part on each thread count, each in its own child, and
+/// counts FLOPs from the shapes. The combined update's count, worked by hand: one stack through
+/// the extractor is 8,285,184 (convs) + 294,912 (fc) FLOPs forward; backward adds every kernel
+/// gradient and all but the first layer's input gradient, which is
+/// 4,064,256 + 2·(2,230,272 + 1,327,104 + 663,552) = 12,506,112, and the fc's two gradients,
+/// 589,824: 21,676,032 per stack. A3C on 20 steps is
+/// 20·21,676,032 + 3·(gate 12,800 + 20·(LSTM 1,048,576 + heads 132,096)) = 504,399,360;
+/// SupCon on 80 is 80·21,676,032 + 3·2·80·80·256 = 1,743,912,960; together 2,248,312,320.
+#[test]
+fn bench_reports_each_measurement_on_each_thread_count() {
+    let out = run(
+        "learner",
+        &["bench", "--json", "--reps", "1", "--threads", "1,2"],
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(report["parameters"], 816_616);
+    let runs = report["runs"].as_array().unwrap();
+    let threads: Vec<u64> = runs
+        .iter()
+        .map(|r| r["threads"].as_u64().unwrap())
+        .collect();
+    assert_eq!(threads, [1, 2]);
+    for r in runs {
+        assert!(r["matmul_gflops"].as_f64().unwrap() > 1.0, "{r}");
+        let measurements = r["measurements"].as_array().unwrap();
+        let names: Vec<&str> = measurements
+            .iter()
+            .map(|m| m["name"].as_str().unwrap())
+            .collect();
+        assert_eq!(
+            names,
+            [
+                "combined update",
+                "A3C update (T=20)",
+                "SupCon update (80)",
+                "inference step, batch 1",
+                "inference step, batch 20"
+            ]
+        );
+        for m in measurements {
+            let ms = m["ms"].as_f64().unwrap();
+            assert!(ms > 0.0 && ms.is_finite(), "{m}");
+        }
+        let flop = |i: usize| (measurements[i]["gflop"].as_f64().unwrap() * 1e9).round();
+        assert_eq!(flop(0), 2_248_312_320.0);
+        assert_eq!(flop(1), 504_399_360.0);
+        assert_eq!(flop(2), 1_743_912_960.0);
+    }
+
+    let out = run("learner", &["bench", "--reps", "0"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && stderr.contains("--reps"),
+        "{stderr}"
+    );
+}
