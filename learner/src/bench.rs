@@ -2,10 +2,8 @@
 //! machine's matmul can do.
 //!
 //! Each thread count runs in its own child process (`RAYON_NUM_THREADS`), because candle's and
-//! gemm's thread pools are sized once, at start. Candle's separate spin-waiting pool for
-//! element-wise ops is switched off (`CANDLE_NUM_THREADS=1`): its spinning costs more than it
-//! gives on two cores (the combined update took twice as long with it while the other core
-//! was busy); the conv block splits its batch over the rayon threads instead. A child times, as the median over `reps`
+//! gemm's thread pools are sized once, at start; candle's spin-waiting element-wise pool stays
+//! off in the children as in every learner process (see [`crate::runtime`]). A child times, as the median over `reps`
 //! after one warm-up: the combined update (A3C on one T = 20 episode + SupCon on 80 goal
 //! states, forward, backward, clipping and AMSGrad), the A3C-only and SupCon-only updates, an
 //! inference step at batch 1 and 20, and a square f32 matmul. FLOPs are counted from the
@@ -239,7 +237,6 @@ pub fn run(config: &BenchConfig) -> anyhow::Result<String> {
         let output = Command::new(&exe)
             .args(["bench", "--child", "--reps", &config.reps.to_string()])
             .env("RAYON_NUM_THREADS", threads.to_string())
-            .env("CANDLE_NUM_THREADS", "1")
             .output()
             .with_context(|| format!("starting {}", exe.display()))?;
         if !output.status.success() {

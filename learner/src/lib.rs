@@ -4,7 +4,6 @@
 //! Actors reuse [`model::Policy`] read-only for inference. This crate owns the maths of
 //! learning; it does not own the simulator, the goal storage or the sampling rules.
 
-pub mod alloc;
 pub mod bench;
 pub mod checkpoint;
 pub mod conv;
@@ -16,6 +15,7 @@ mod lstm;
 pub mod model;
 pub mod optim;
 pub mod process;
+pub mod runtime;
 mod tensor_ops;
 pub mod train;
 

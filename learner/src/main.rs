@@ -147,7 +147,7 @@ fn run(args: RunArgs) -> ExitCode {
 }
 
 fn main() -> ExitCode {
-    learner::alloc::keep_large_buffers();
+    learner::runtime::configure();
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
         Err(e) if !e.use_stderr() => {
