@@ -7,7 +7,7 @@ use clap::{Args, Parser, Subcommand};
 use proto::{Action, MapName};
 
 use crate::sim::{Env, seeded_rng, uniform_index};
-use crate::{acting, bench, eval, picture, random_agent};
+use crate::{acting, bench, eval, ipc_bench, picture, random_agent};
 
 /// The L-SA actor and its built-in first-person simulator.
 #[derive(Debug, Parser)]
@@ -30,6 +30,9 @@ pub enum Command {
     /// Score a checkpoint: greedy episodes with uniformly random instructions, per-target and
     /// overall success with 95 % intervals.
     Eval(EvalArgs),
+    /// Measure the process boundary: rollouts over shared memory against a Unix socket with
+    /// bincode, and the weights broadcast to many processes.
+    BenchIpc(BenchIpcArgs),
     /// Act in a training run: play episodes with the learner's policy, send rollouts, goal
     /// states and results over iceoryx2 (until SIGINT or SIGTERM).
     Run(ActArgs),
@@ -65,6 +68,32 @@ pub struct EvalArgs {
     /// Print one JSON object instead of a table.
     #[arg(long)]
     pub json: bool,
+}
+
+/// `actor bench-ipc`.
+#[derive(Debug, Args)]
+pub struct BenchIpcArgs {
+    /// Seconds each rollout stream is measured.
+    #[arg(long, default_value_t = 5.0, value_parser = positive_seconds, allow_negative_numbers = true)]
+    pub seconds: f64,
+    /// Processes receiving the weights broadcast.
+    #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u64).range(1..=64))]
+    pub subscribers: u64,
+    /// Broadcasts timed.
+    #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(u64).range(1..=10_000))]
+    pub rounds: u64,
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    /// What a child process of the benchmark does (set by the benchmark itself).
+    #[arg(long, hide = true)]
+    pub role: Option<String>,
+    /// The benchmark's iceoryx2 prefix (children).
+    #[arg(long, hide = true)]
+    pub prefix: Option<String>,
+    /// The socket path (children).
+    #[arg(long, hide = true)]
+    pub socket: Option<String>,
 }
 
 /// `actor run`.
@@ -196,6 +225,23 @@ pub fn run(cli: Cli) -> Result<()> {
                 print!("{}", evaluation.to_table());
             }
         }
+        Command::BenchIpc(args) => match (&args.role, &args.prefix) {
+            (Some(role), Some(prefix)) => {
+                ipc_bench::child(role, prefix, args.socket.as_deref(), args.rounds as usize)?
+            }
+            _ => {
+                let report = ipc_bench::run(
+                    args.seconds,
+                    args.subscribers as usize,
+                    args.rounds as usize,
+                )?;
+                if args.json {
+                    println!("{}", serde_json::to_string(&report)?);
+                } else {
+                    print!("{}", report.to_table());
+                }
+            }
+        },
         Command::Run(args) => {
             proto::ServiceNames::new(&args.prefix)?;
             acting::run(acting::ActOptions {

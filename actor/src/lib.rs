@@ -11,6 +11,7 @@ pub mod acting;
 pub mod bench;
 pub mod cli;
 pub mod eval;
+pub mod ipc_bench;
 pub mod picture;
 pub mod random_agent;
 pub mod signals;

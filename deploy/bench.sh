@@ -1,0 +1,66 @@
+#!/usr/bin/env bash
+# The system benchmark: the whole run (daemon, learner, actors) for a fixed time at several actor
+# counts, next to the learner-alone bound measured on the same machine just before, and the
+# process boundary measured on its own (rollouts over shared memory against a Unix socket with
+# bincode, the weights broadcast to 20 processes).
+#
+#   deploy/bench.sh [--seconds 60] [--actors "2 4 8 20"] [--bin-dir DIR]
+#
+# Each row is a fresh run.sh run of --seconds (warm-up included); rates are the means of
+# learner.csv's rows after the first 10 s of training. "learner busy" is the share of wall time
+# the learner spent in optimizer steps, "lag" the mean policy lag in weight versions.
+set -euo pipefail
+
+ROOT="$(cd "$(dirname "$0")/.." && pwd)"
+SECS=60
+COUNTS="2 4 8 20"
+BIN=""
+die() {
+    echo "bench.sh: $*" >&2
+    exit 2
+}
+while [[ $# -gt 0 ]]; do
+    case "$1" in
+    --seconds) [[ "${2:-}" =~ ^[1-9][0-9]*$ ]] || die "--seconds takes a whole number"; SECS="$2"; shift 2 ;;
+    --actors) [[ "${2:-}" =~ ^[0-9\ ]+$ ]] || die "--actors takes counts such as \"2 4 8\""; COUNTS="$2"; shift 2 ;;
+    --bin-dir) BIN="${2:-}"; shift 2 ;;
+    -h | --help) sed -n 2,12p "$0"; exit 0 ;;
+    *) die "unknown option \`$1\`" ;;
+    esac
+done
+if [[ -z "$BIN" ]]; then
+    (cd "$ROOT" && cargo build --release --quiet -p actor -p storage-daemon -p learner)
+    BIN="$ROOT/target/release"
+fi
+
+to_seconds() { date -d "$1" +%s.%N; }
+
+BOUND=$(RAYON_NUM_THREADS=1 "$BIN/learner" bench --threads 1 --reps 10 --json |
+    awk '/"combined update"/ { found = 1 } found && /"per_s"/ { gsub(/[^0-9.]/, "", $2); print $2; exit }')
+printf 'learner-alone bound (learner bench, 1 thread): %.1f updates/s\n\n' "$BOUND"
+printf '%7s %10s %10s %12s %10s %11s %14s %9s %7s\n' actors "warm-up s" updates/s "env steps/s" \
+    frames/s "of bound" "learner busy" "infer ms" lag
+
+for n in $COUNTS; do
+    work=$(mktemp -d)
+    "$ROOT/deploy/run.sh" --bin-dir "$BIN" --actors "$n" --updates 0 --wall-clock "${SECS}s" \
+        --run-dir "$work/run" --prefix "bench$$-$n" --eval-episodes 1 >"$work/log" 2>&1 ||
+        die "the run with $n actors failed (log: $work/log)"
+    serving=$(grep -m1 '\[daemon\].*serving run' "$work/log" | awk '{print $2}')
+    warm=$(grep -m1 '\[daemon\].*warm-up done' "$work/log" | awk '{print $2}')
+    warmup=$(awk -v a="$(to_seconds "$serving")" -v b="$(to_seconds "$warm")" 'BEGIN { print b - a }')
+    # learner.csv: updates,episodes_per_s(5),env_steps_per_s(6),policy_lag_mean(13),update_ms(17)
+    read -r ups steps busy lag < <(awk -F, -v skip=2 'NR > 1 + skip && $5 > 0 {
+            n++; u += $5; s += $6; b += $5 * $17 / 1000; l += $13 }
+        END { if (n) printf "%.2f %.0f %.1f %.1f\n", u / n, s / n, 100 * b / n, l / n;
+              else print "0 0 0 0" }' "$work/run/learner.csv")
+    infer=$(grep -o 'inference [0-9.]* ms/step' "$work/log" | awk '{ s += $2; n++ }
+        END { if (n) printf "%.3f", s / n; else print "n/a" }')
+    share=$(awk -v u="$ups" -v b="$BOUND" 'BEGIN { print 100 * u / b }')
+    printf '%7d %10.1f %10.2f %12.0f %10.0f %10.0f%% %13.1f%% %9s %7.1f\n' "$n" "$warmup" "$ups" \
+        "$steps" "$((${steps%.*} * 4))" "$share" "$busy" "$infer" "$lag"
+    rm -rf "$work"
+done
+
+echo
+"$BIN/actor" bench-ipc --seconds 5 --subscribers 20 --rounds 50
