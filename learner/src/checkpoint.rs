@@ -16,7 +16,7 @@ use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 
 use crate::model::Policy;
 use crate::optim::{AmsGrad, AmsGradConfig, Moments};
-use crate::tensor_ops::CopyFrom;
+use crate::tensor_ops::overwrite;
 
 /// The `format` metadata value of this layout.
 pub const FORMAT: &str = "lsa-learner-1";
@@ -250,8 +250,7 @@ pub fn load(
         });
     }
     for ((_, t), values) in policy.params().iter().zip(&params) {
-        t.inplace_op1(&CopyFrom(values))
-            .map_err(|e| corrupt(e.to_string()))?;
+        overwrite(t, values).map_err(|e| corrupt(e.to_string()))?;
     }
     Ok((AmsGrad::from_state(config, steps, moments), counters))
 }

@@ -228,6 +228,11 @@ impl Policy {
         &self.config
     }
 
+    /// The device its parameters live on.
+    pub fn device(&self) -> &Device {
+        self.fc.weight().device()
+    }
+
     /// Every parameter with its name, in the fixed order of the flat weights: conv1.weight,
     /// norm1.weight, norm1.bias, … conv4.weight, norm4.weight, norm4.bias, fc.weight, fc.bias,
     /// embedding.weight, gate.weight, gate.bias, lstm.weight_ih, lstm.weight_hh, lstm.bias_ih,
@@ -263,7 +268,7 @@ impl Policy {
         let mut offset = 0;
         for (_, t) in &self.params {
             let n = t.elem_count();
-            t.inplace_op1(&crate::tensor_ops::CopyFrom(&flat[offset..offset + n]))?;
+            crate::tensor_ops::overwrite(t, &flat[offset..offset + n])?;
             offset += n;
         }
         Ok(())

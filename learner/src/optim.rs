@@ -5,7 +5,7 @@ use std::cell::RefCell;
 
 use candle_core::{CpuStorage, InplaceOp2, Layout, Result, Storage, Tensor};
 
-use crate::tensor_ops::{f32_slice, f32_slice_mut};
+use crate::tensor_ops::{f32_slice, f32_slice_mut, overwrite};
 
 /// Learning rate of SPEC §4.
 pub const LEARNING_RATE: f64 = 7e-5;
@@ -199,29 +199,55 @@ impl AmsGrad {
         };
         for ((param, grad), state) in params.iter().zip(grads).zip(&mut self.moments) {
             let Some(grad) = grad else { continue };
-            let op = FusedStep {
-                state: RefCell::new(state),
-                coefficients,
-            };
-            param.inplace_op2(&grad.contiguous()?, &op)?;
+            step_param(param, grad, state, coefficients, param.device().is_cpu())?;
         }
         Ok(())
     }
 }
 
+/// One parameter's update: in place in its CPU storage (`fused`), or, for a parameter on
+/// another device, through host copies of the parameter and its gradient (the moments live
+/// on the host either way, where checkpoints read them).
+fn step_param(
+    param: &Tensor,
+    grad: &Tensor,
+    state: &mut Moments,
+    coefficients: StepCoefficients,
+    fused: bool,
+) -> Result<()> {
+    if fused {
+        let op = FusedStep {
+            state: RefCell::new(state),
+            coefficients,
+        };
+        return param.inplace_op2(&grad.contiguous()?, &op);
+    }
+    let mut p = param.flatten_all()?.to_vec1::<f32>()?;
+    let g = grad.flatten_all()?.to_vec1::<f32>()?;
+    if p.len() != g.len() || p.len() != state.m.len() {
+        candle_core::bail!(
+            "amsgrad: parameter has {} values, gradient {}, state {}",
+            p.len(),
+            g.len(),
+            state.m.len()
+        );
+    }
+    update(&mut p, &g, state, coefficients);
+    overwrite(param, &p)
+}
+
 /// The global L2 norm of all gradients together, as PyTorch's `clip_grad_norm_` measures it.
 pub fn grad_norm(grads: &[Option<Tensor>]) -> Result<f64> {
+    let squares =
+        |values: &[f32]| -> f64 { values.iter().map(|&x| f64::from(x) * f64::from(x)).sum() };
     let mut sum = 0.0f64;
     for grad in grads.iter().flatten() {
         let grad = grad.contiguous()?;
         let (storage, layout) = grad.storage_and_layout();
-        let Storage::Cpu(cpu) = &*storage else {
-            candle_core::bail!("grad_norm: only CPU gradients are supported");
+        sum += match &*storage {
+            Storage::Cpu(cpu) => squares(f32_slice(cpu, layout)?),
+            _ => squares(&grad.flatten_all()?.to_vec1::<f32>()?),
         };
-        sum += f32_slice(cpu, layout)?
-            .iter()
-            .map(|&x| f64::from(x) * f64::from(x))
-            .sum::<f64>();
     }
     Ok(sum.sqrt())
 }
@@ -309,6 +335,42 @@ mod tests {
         assert!((norm - 13.0).abs() < 1e-12);
         assert!((clip_coefficient(norm, MAX_GRAD_NORM) - 0.769_230_7).abs() < 1e-7);
         assert_eq!(clip_coefficient(norm, 20.0), 1.0);
+    }
+
+    /// The path for parameters off the CPU (host copies) gives the fused path's bits.
+    #[test]
+    fn the_host_path_matches_the_fused_path() {
+        let device = Device::Cpu;
+        let config = AmsGradConfig {
+            lr: 0.01,
+            ..AmsGradConfig::default()
+        };
+        let run = |fused: bool| {
+            let p = Var::new(&[0.3f32, -0.7, 1.1, 0.0], &device).unwrap();
+            let mut opt = AmsGrad::new([4], config);
+            for g in [[2.0f32, -1.0, 0.5, 0.0], [0.1, 0.2, -3.0, 1.0]] {
+                let g = Tensor::new(&g, &device).unwrap();
+                opt.steps += 1;
+                let t = opt.steps as i32;
+                let k = StepCoefficients {
+                    beta1: 0.9,
+                    beta2: 0.999,
+                    one_minus_beta1: 0.1,
+                    one_minus_beta2: 0.001,
+                    step_size: (0.01 / (1.0 - 0.9f64.powi(t))) as f32,
+                    bias_correction2_sqrt: (1.0 - 0.999f64.powi(t)).sqrt() as f32,
+                    eps: 1e-8,
+                    grad_scale: 0.5,
+                };
+                step_param(p.as_tensor(), &g, &mut opt.moments[0], k, fused).unwrap();
+            }
+            (values(p.as_tensor()), opt)
+        };
+        let (a, opt_a) = run(true);
+        let (b, opt_b) = run(false);
+        assert_ne!(a, [0.3, -0.7, 1.1, 0.0]);
+        assert_eq!(a, b);
+        assert_eq!(opt_a, opt_b);
     }
 
     /// A step with a gradient scale equals a step on gradients scaled beforehand.

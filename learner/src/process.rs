@@ -73,7 +73,7 @@ const SUPCON_TIMEOUT: Duration = Duration::from_secs(2);
 /// has none.
 pub fn starting_point(options: &LearnerOptions) -> Result<(Trainer, Counters)> {
     let config = ModelConfig::paper(options.map.targets().len());
-    let device = Device::Cpu;
+    let device = crate::runtime::training_device()?;
     let policy = Policy::new(&config, SeededInit::var_builder(options.seed, &device))?;
     let mut trainer = Trainer::new(policy, AmsGradConfig::default());
     let existing = latest_checkpoint(&options.run_dir).with_context(|| {
@@ -218,7 +218,7 @@ pub fn run(options: LearnerOptions) -> Result<()> {
         serde_json::to_string_pretty(&options)? + "\n",
     )?;
     let mut csv = open_csv(&options.run_dir.join(CSV_FILE), options.resume)?;
-    let device = Device::Cpu;
+    let device = trainer.policy.device().clone();
     let n_targets = options.map.targets().len();
     let n_params = trainer.policy.n_params();
 

@@ -1,4 +1,5 @@
-//! Process-wide settings the learner makes at start, before any other thread exists.
+//! Process-wide settings the learner makes at start, before any other thread exists, and the
+//! device it trains on.
 //!
 //! - Large buffers stay in the process. An update allocates and frees buffers of tens of
 //!   megabytes (im2col matrices, activations of 80 stacks); glibc serves such sizes with `mmap`
@@ -8,6 +9,12 @@
 //!   otherwise. Its spinning costs more than it gives on two cores: with the other core busy the
 //!   combined update took 112 ms with it and 59 ms without, on 2 threads. `RAYON_NUM_THREADS`
 //!   still sets the threads of gemm and of the conv block, which splits its batch over them.
+
+/// The device `learner run` trains on: GPU 0 when the crate is built with the `cuda` feature
+/// and a GPU is there, the CPU otherwise.
+pub fn training_device() -> candle_core::Result<candle_core::Device> {
+    candle_core::Device::cuda_if_available(0)
+}
 
 /// Applies both settings; call it first thing in `main`.
 pub fn configure() {

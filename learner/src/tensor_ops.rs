@@ -1,24 +1,15 @@
-//! Small in-place helpers on candle tensors' CPU storage.
+//! Small helpers on candle tensors' storage.
 
 use candle_core::backend::BackendStorage;
-use candle_core::{CpuStorage, Layout, Result};
+use candle_core::{CpuStorage, Layout, Result, Tensor};
 
-/// Overwrites a contiguous `f32` tensor with the given values.
-pub struct CopyFrom<'a>(pub &'a [f32]);
-
-impl candle_core::InplaceOp1 for CopyFrom<'_> {
-    fn name(&self) -> &'static str {
-        "copy-from"
+/// Overwrites a tensor's values in place, on any device (its storage stays the same, so a
+/// parameter stays the parameter the graph and the optimiser know).
+pub fn overwrite(t: &Tensor, values: &[f32]) -> Result<()> {
+    if values.len() != t.elem_count() {
+        candle_core::bail!("overwrite: {} values into {:?}", values.len(), t.dims());
     }
-
-    fn cpu_fwd(&self, storage: &mut CpuStorage, layout: &Layout) -> Result<()> {
-        let dst = f32_slice_mut(storage, layout)?;
-        if dst.len() != self.0.len() {
-            candle_core::bail!("copy-from: {} values into {}", self.0.len(), dst.len());
-        }
-        dst.copy_from_slice(self.0);
-        Ok(())
-    }
+    t.slice_set(&Tensor::from_slice(values, t.shape(), t.device())?, 0, 0)
 }
 
 /// The `f32` values of a contiguous tensor's storage.
