@@ -1,7 +1,7 @@
 //! The feature extractor's conv block: four 3×3 stride-2 convs, each with per-sample,
 //! per-channel normalisation, a learned scale and shift, and ReLU.
 //!
-//! On the CPU it runs as one fused op with its own backward ([`crate::fused`]); elsewhere, and
+//! On the CPU it runs as one fused op with its own backward (module `fused`); elsewhere, and
 //! as the independent check of the fused op in tests, as candle's stock ops
 //! ([`conv_block_stock`]).
 

@@ -72,6 +72,8 @@ pub fn matmul(dst: &mut [f32], m: usize, n: usize, k: usize, a: View, b: View) {
 
 /// Most buffers the pool keeps.
 const POOL_BUFFERS: usize = 160;
+/// Most bytes the pool keeps (an update at batch 80 + 20 holds about 150 MB at once).
+const POOL_BYTES: usize = 768 << 20;
 
 /// Large `f32` buffers kept between passes, so a pass neither zeroes nor faults in fresh
 /// memory for every intermediate.
@@ -105,20 +107,23 @@ pub fn take(len: usize) -> Vec<f32> {
     }
 }
 
-/// Returns a buffer to the pool (the smallest is dropped when the pool is full).
+/// Returns a buffer to the pool. Past `POOL_BUFFERS` the smallest buffer is dropped, past
+/// `POOL_BYTES` the largest.
 pub fn give(buffer: Vec<f32>) {
     if buffer.capacity() == 0 {
         return;
     }
     let mut pool = POOL.lock().expect("buffer pool poisoned");
     pool.push(buffer);
-    if pool.len() > POOL_BUFFERS {
-        let smallest = pool
-            .iter()
-            .enumerate()
-            .min_by_key(|(_, b)| b.capacity())
-            .map(|(i, _)| i)
-            .expect("pool is not empty");
-        pool.swap_remove(smallest);
+    let bytes = |pool: &[Vec<f32>]| pool.iter().map(|b| 4 * b.capacity()).sum::<usize>();
+    while pool.len() > POOL_BUFFERS || bytes(&pool) > POOL_BYTES {
+        let by_size = pool.iter().enumerate().map(|(i, b)| (b.capacity(), i));
+        let (_, drop_at) = if pool.len() > POOL_BUFFERS {
+            by_size.min()
+        } else {
+            by_size.max()
+        }
+        .expect("pool is not empty");
+        pool.swap_remove(drop_at);
     }
 }
