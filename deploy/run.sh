@@ -146,6 +146,7 @@ LEARNER_ARGS=(run --run-dir "$RUN_DIR" --prefix "$PREFIX" --map "$MAP" --method 
 "$BIN/storage-daemon" "${DAEMON_ARGS[@]}" --check >/dev/null || exit 2
 "$BIN/learner" "${LEARNER_ARGS[@]}" --check >/dev/null || exit 2
 mkdir -p "$RUN_DIR"
+rm -f "$RUN_DIR/finished" # written again when this run reaches its budget
 
 write_run_json() {
     local tmp="$RUN_DIR/run.json.tmp.$$"
@@ -214,6 +215,9 @@ finish() {
     FINISHED=1
     trap - INT TERM
     echo "[run] stopping: $why"
+    case "$why" in
+    *budget*) echo "$why" >"$RUN_DIR/finished" ;;
+    esac
     for pid in "${ACTOR_PIDS[@]}"; do alive "$pid" && kill -TERM "$pid" 2>/dev/null || true; done
     for pid in "${ACTOR_PIDS[@]}"; do wait "$pid" 2>/dev/null || true; done
     if alive "$LEARNER"; then

@@ -7,7 +7,7 @@ use clap::{Args, Parser, Subcommand};
 use proto::{Action, MapName};
 
 use crate::sim::{Env, seeded_rng, uniform_index};
-use crate::{acting, bench, eval, ipc_bench, picture, random_agent};
+use crate::{acting, bench, eval, ipc_bench, picture, random_agent, summary};
 
 /// The L-SA actor and its built-in first-person simulator.
 #[derive(Debug, Parser)]
@@ -33,6 +33,9 @@ pub enum Command {
     /// Measure the process boundary: rollouts over shared memory against a Unix socket with
     /// bincode, and the weights broadcast to many processes.
     BenchIpc(BenchIpcArgs),
+    /// Summarise an experiment's runs: mean ± std curves over seeds, final and best success,
+    /// SEI against a baseline, comparison figures and a markdown table.
+    Summary(SummaryArgs),
     /// Act in a training run: play episodes with the learner's policy, send rollouts, goal
     /// states and results over iceoryx2 (until SIGINT or SIGTERM).
     Run(ActArgs),
@@ -94,6 +97,23 @@ pub struct BenchIpcArgs {
     /// The socket path (children).
     #[arg(long, hide = true)]
     pub socket: Option<String>,
+}
+
+/// `actor summary`.
+#[derive(Debug, Args)]
+pub struct SummaryArgs {
+    /// Run directories.
+    #[arg(required = true)]
+    pub runs: Vec<PathBuf>,
+    /// The method SEI is measured against.
+    #[arg(long, default_value = "gdan")]
+    pub baseline: String,
+    /// Where the per-map summaries and figures go.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Also write the markdown to this file.
+    #[arg(long)]
+    pub markdown: Option<PathBuf>,
 }
 
 /// `actor run`.
@@ -242,6 +262,15 @@ pub fn run(cli: Cli) -> Result<()> {
                 }
             }
         },
+        Command::Summary(args) => {
+            let md = summary::run(
+                &args.runs,
+                &args.baseline,
+                &args.out,
+                args.markdown.as_deref(),
+            )?;
+            print!("{md}");
+        }
         Command::Run(args) => {
             proto::ServiceNames::new(&args.prefix)?;
             acting::run(acting::ActOptions {

@@ -17,3 +17,4 @@ pub mod random_agent;
 pub mod signals;
 pub mod sim;
 pub mod stats;
+pub mod summary;

@@ -1,0 +1,420 @@
+//! `actor summary`: the runs of an experiment, grouped by map and method, reduced to what the
+//! paper reports: evaluation curves as mean ± std over seeds, the final success rate, the best
+//! rate and when it was reached, and the sample-efficiency improvement (SEI) against a
+//! baseline; with comparison figures, one curve per method.
+//!
+//! Seeds are evaluated at checkpoints that need not line up, so each seed's curve is read
+//! between its evaluations by linear interpolation (and not past its last one) before the mean
+//! is taken.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use serde::Serialize;
+use storage_daemon::figures::Table;
+use storage_daemon::plot::{Chart, Series};
+
+/// One run's evaluation curve.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunCurve {
+    /// The run directory.
+    pub dir: PathBuf,
+    /// Its map.
+    pub map: String,
+    /// Its method.
+    pub method: String,
+    /// Its seed.
+    pub seed: u64,
+    /// (updates, overall greedy success rate), in update order.
+    pub overall: Vec<(f64, f64)>,
+    /// (updates, mean greedy success rate over the hard targets); empty on maps without any.
+    pub hard: Vec<(f64, f64)>,
+}
+
+/// A curve's value at `x`: linear between its points, `None` before the first or after the
+/// last.
+pub fn value_at(curve: &[(f64, f64)], x: f64) -> Option<f64> {
+    let (first, last) = (curve.first()?, curve.last()?);
+    if x < first.0 || x > last.0 {
+        return None;
+    }
+    for w in curve.windows(2) {
+        let ((x0, y0), (x1, y1)) = (w[0], w[1]);
+        if x >= x0 && x <= x1 {
+            return Some(if x1 > x0 {
+                y0 + (y1 - y0) * (x - x0) / (x1 - x0)
+            } else {
+                y1
+            });
+        }
+    }
+    Some(last.1)
+}
+
+/// Mean and sample standard deviation (0 for one value).
+pub fn mean_std(values: &[f64]) -> (f64, f64) {
+    let n = values.len() as f64;
+    let mean = values.iter().sum::<f64>() / n;
+    if values.len() < 2 {
+        return (mean, 0.0);
+    }
+    let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0);
+    (mean, var.sqrt())
+}
+
+/// The mean ± std curve of several seeds on the union of their update counts, each point over
+/// the seeds whose curve covers it.
+pub fn mean_std_curve(curves: &[&[(f64, f64)]]) -> Vec<(f64, f64, f64)> {
+    let mut xs: Vec<f64> = curves.iter().flat_map(|c| c.iter().map(|p| p.0)).collect();
+    xs.sort_by(f64::total_cmp);
+    xs.dedup();
+    xs.into_iter()
+        .filter_map(|x| {
+            let ys: Vec<f64> = curves.iter().filter_map(|c| value_at(c, x)).collect();
+            if ys.is_empty() {
+                return None;
+            }
+            let (m, s) = mean_std(&ys);
+            Some((x, m, s))
+        })
+        .collect()
+}
+
+/// The first update count at which `curve` reaches `rate` (interpolated between evaluations),
+/// or `None` if it never does.
+pub fn updates_to_reach(curve: &[(f64, f64)], rate: f64) -> Option<f64> {
+    if let Some(&(x, y)) = curve.first()
+        && y >= rate
+    {
+        return Some(x);
+    }
+    for w in curve.windows(2) {
+        let ((x0, y0), (x1, y1)) = (w[0], w[1]);
+        if y1 >= rate && y0 < rate {
+            return Some(x0 + (x1 - x0) * (rate - y0) / (y1 - y0));
+        }
+    }
+    None
+}
+
+/// SEI of method A against baseline B (SPEC §6): `n_A / n_B`, the updates A needs to reach B's
+/// best rate over the updates B needed. Below 1, A is more sample-efficient. `None` when A
+/// never reaches it or B's best is 0.
+pub fn sei(method: &[(f64, f64)], baseline: &[(f64, f64)]) -> Option<f64> {
+    let best = baseline
+        .iter()
+        .map(|p| p.1)
+        .fold(f64::NEG_INFINITY, f64::max);
+    if best <= 0.0 {
+        return None;
+    }
+    let n_b = updates_to_reach(baseline, best)?;
+    let n_a = updates_to_reach(method, best)?;
+    (n_b > 0.0).then(|| n_a / n_b)
+}
+
+/// Reads a run directory's method, map, seed and evaluation curve.
+pub fn read_run(dir: &Path) -> Result<RunCurve> {
+    let run: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.join("run.json"))
+            .with_context(|| format!("{} is not a run directory (no run.json)", dir.display()))?,
+    )
+    .with_context(|| format!("{}/run.json is not JSON", dir.display()))?;
+    let text = |k: &str| run[k].as_str().map(str::to_string);
+    let map = text("map").with_context(|| format!("{}/run.json names no map", dir.display()))?;
+    let method =
+        text("method").with_context(|| format!("{}/run.json names no method", dir.display()))?;
+    let seed = run["seed"].as_u64().unwrap_or(1);
+    let eval = dir.join("eval.csv");
+    if !eval.exists() {
+        bail!("{} has no evaluation yet (eval.csv)", dir.display());
+    }
+    let table = Table::read(&eval)?;
+    let (u, sr) = (table.column("updates")?, table.column("success_rate")?);
+    let map_name: proto::MapName = map
+        .parse()
+        .map_err(|e: proto::maps::UnknownMap| anyhow::anyhow!("{}: {e}", dir.display()))?;
+    let hard: Vec<usize> = map_name
+        .targets()
+        .iter()
+        .filter(|t| t.difficulty == proto::Difficulty::Hard)
+        .map(|t| table.column(&format!("sr_{}", t.class.name())))
+        .collect::<Result<_>>()?;
+    let mut overall = Vec::new();
+    let mut hard_curve = Vec::new();
+    for row in table.rows() {
+        let x = Table::number(row, u);
+        overall.push((x, Table::number(row, sr)));
+        if !hard.is_empty() {
+            let h = hard.iter().map(|&c| Table::number(row, c)).sum::<f64>() / hard.len() as f64;
+            hard_curve.push((x, h));
+        }
+    }
+    overall.sort_by(|a, b| a.0.total_cmp(&b.0));
+    hard_curve.sort_by(|a, b| a.0.total_cmp(&b.0));
+    Ok(RunCurve {
+        dir: dir.to_path_buf(),
+        map,
+        method,
+        seed,
+        overall,
+        hard: hard_curve,
+    })
+}
+
+/// One method on one map, over its seeds.
+#[derive(Debug, Clone, Serialize)]
+pub struct MethodSummary {
+    /// The method.
+    pub method: String,
+    /// Seeds (runs) summarised.
+    pub seeds: usize,
+    /// Final success rate: mean and std over the seeds' last evaluations.
+    pub final_success: (f64, f64),
+    /// Updates of those last evaluations (mean).
+    pub final_updates: f64,
+    /// Hard targets' final success rate, mean and std.
+    pub final_hard_success: Option<(f64, f64)>,
+    /// The best point of the mean curve: (rate, first updates reaching it).
+    pub best: (f64, f64),
+    /// SEI against the baseline (`n_method / n_baseline`), if defined.
+    pub sei: Option<f64>,
+    /// The mean ± std curve: (updates, mean, std).
+    pub curve: Vec<(f64, f64, f64)>,
+    /// The same for the hard targets.
+    pub hard_curve: Vec<(f64, f64, f64)>,
+}
+
+/// Summarises the runs of one map; `baseline` names the method SEI is measured against.
+pub fn summarise(runs: &[RunCurve], baseline: &str) -> Vec<MethodSummary> {
+    let mut by: BTreeMap<&str, Vec<&RunCurve>> = BTreeMap::new();
+    for r in runs {
+        by.entry(r.method.as_str()).or_default().push(r);
+    }
+    let means: BTreeMap<&str, Vec<(f64, f64)>> = by
+        .iter()
+        .map(|(m, rs)| {
+            let curves: Vec<&[(f64, f64)]> = rs.iter().map(|r| r.overall.as_slice()).collect();
+            let mean = mean_std_curve(&curves)
+                .into_iter()
+                .map(|(x, m, _)| (x, m))
+                .collect();
+            (*m, mean)
+        })
+        .collect();
+    by.iter()
+        .map(|(method, rs)| {
+            let curves: Vec<&[(f64, f64)]> = rs.iter().map(|r| r.overall.as_slice()).collect();
+            let hard: Vec<&[(f64, f64)]> = rs.iter().map(|r| r.hard.as_slice()).collect();
+            let finals: Vec<f64> = rs
+                .iter()
+                .filter_map(|r| r.overall.last().map(|p| p.1))
+                .collect();
+            let hard_finals: Vec<f64> = rs
+                .iter()
+                .filter_map(|r| r.hard.last().map(|p| p.1))
+                .collect();
+            let mean = &means[method];
+            let best = mean.iter().fold(
+                (f64::NEG_INFINITY, 0.0),
+                |b, &(x, y)| {
+                    if y > b.0 { (y, x) } else { b }
+                },
+            );
+            MethodSummary {
+                method: method.to_string(),
+                seeds: rs.len(),
+                final_success: mean_std(&finals),
+                final_updates: rs
+                    .iter()
+                    .filter_map(|r| r.overall.last().map(|p| p.0))
+                    .sum::<f64>()
+                    / rs.len() as f64,
+                final_hard_success: (!hard_finals.is_empty()).then(|| mean_std(&hard_finals)),
+                best,
+                sei: means.get(baseline).and_then(|b| sei(mean, b)),
+                curve: mean_std_curve(&curves),
+                hard_curve: if hard.iter().all(|h| h.is_empty()) {
+                    Vec::new()
+                } else {
+                    mean_std_curve(&hard)
+                },
+            }
+        })
+        .collect()
+}
+
+fn band(name: &str, curve: &[(f64, f64, f64)]) -> Series {
+    Series {
+        name: name.to_string(),
+        points: curve.iter().map(|p| (p.0, p.1)).collect(),
+        spread: Some(curve.iter().map(|p| p.2).collect()),
+    }
+}
+
+/// Writes `summary.json`, `comparison.png` and (on maps with hard targets) `hard_targets.png`
+/// for one map into `out`; returns the markdown table of the map.
+pub fn write_map(
+    map: &str,
+    summaries: &[MethodSummary],
+    baseline: &str,
+    out: &Path,
+) -> Result<String> {
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    std::fs::write(
+        out.join("summary.json"),
+        serde_json::to_string_pretty(&serde_json::json!({
+            "map": map, "baseline": baseline, "methods": summaries,
+        }))? + "\n",
+    )?;
+    Chart {
+        title: format!("{map}: greedy success rate, mean and std over seeds"),
+        x_label: "learner updates".into(),
+        y_label: "success rate".into(),
+        series: summaries
+            .iter()
+            .map(|s| band(&s.method, &s.curve))
+            .collect(),
+        y_range: Some((0.0, 1.0)),
+    }
+    .save(&out.join("comparison.png"))?;
+    if summaries.iter().any(|s| !s.hard_curve.is_empty()) {
+        Chart {
+            title: format!("{map}: hard targets' greedy success rate"),
+            x_label: "learner updates".into(),
+            y_label: "success rate".into(),
+            series: summaries
+                .iter()
+                .map(|s| band(&s.method, &s.hard_curve))
+                .collect(),
+            y_range: Some((0.0, 1.0)),
+        }
+        .save(&out.join("hard_targets.png"))?;
+    }
+    let pct = |(m, s): (f64, f64)| format!("{:.1} ± {:.1} %", 100.0 * m, 100.0 * s);
+    let mut md = format!(
+        "| method | seeds | updates (mean) | final success | final, hard targets | best (at updates) | SEI vs {baseline} |\n|---|---|---|---|---|---|---|\n"
+    );
+    for s in summaries {
+        md += &format!(
+            "| {} | {} | {:.0} | {} | {} | {:.1} % ({:.0}) | {} |\n",
+            s.method,
+            s.seeds,
+            s.final_updates,
+            pct(s.final_success),
+            s.final_hard_success.map_or("n/a".to_string(), pct),
+            100.0 * s.best.0,
+            s.best.1,
+            s.sei.map_or("undefined".to_string(), |v| format!("{v:.2}")),
+        );
+    }
+    Ok(md)
+}
+
+/// Summarises `runs` (run directories) map by map into `out/<map>/`, and writes the markdown of
+/// all maps to `markdown` if given; returns that markdown.
+pub fn run(
+    dirs: &[PathBuf],
+    baseline: &str,
+    out: &Path,
+    markdown: Option<&Path>,
+) -> Result<String> {
+    let mut runs = Vec::new();
+    let mut skipped = Vec::new();
+    for d in dirs {
+        match read_run(d) {
+            Ok(r) => runs.push(r),
+            Err(e) => skipped.push(format!("{e:#}")),
+        }
+    }
+    if runs.is_empty() {
+        bail!(
+            "no run with an evaluation among {} director(ies): {}",
+            dirs.len(),
+            skipped.join("; ")
+        );
+    }
+    let mut maps: BTreeMap<String, Vec<RunCurve>> = BTreeMap::new();
+    for r in runs {
+        maps.entry(r.map.clone()).or_default().push(r);
+    }
+    // Paths in the markdown are relative to its folder when they lie under it.
+    let base = markdown.and_then(Path::parent).map(Path::to_path_buf);
+    let shown = |p: &Path| -> String {
+        base.as_ref()
+            .and_then(|b| p.strip_prefix(b).ok())
+            .unwrap_or(p)
+            .display()
+            .to_string()
+    };
+    let mut md =
+        String::from("# Results\n\nGenerated by `actor summary` from the runs' eval.csv files.\n");
+    for (map, runs) in &maps {
+        let summaries = summarise(runs, baseline);
+        let dir = out.join(map);
+        let table = write_map(map, &summaries, baseline, &dir)?;
+        md += &format!(
+            "\n## {map}\n\n{table}\nRuns: {}\n",
+            runs.iter()
+                .map(|r| format!("`{}` ({} seed {})", shown(&r.dir), r.method, r.seed))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+        md += &format!("\n![comparison]({}/comparison.png)\n", shown(&dir));
+        if dir.join("hard_targets.png").exists() {
+            md += &format!("![hard targets]({}/hard_targets.png)\n", shown(&dir));
+        }
+    }
+    if !skipped.is_empty() {
+        md += &format!("\nNot summarised (no evaluation): {}\n", skipped.join("; "));
+    }
+    if let Some(path) = markdown {
+        std::fs::write(path, &md).with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    Ok(md)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn curves_are_read_between_their_points_and_not_beyond() {
+        let c = [(0.0, 0.0), (100.0, 0.5), (200.0, 0.5)];
+        assert_eq!(value_at(&c, 50.0), Some(0.25));
+        assert_eq!(value_at(&c, 150.0), Some(0.5));
+        assert_eq!(value_at(&c, 250.0), None);
+        assert_eq!(value_at(&c, -1.0), None);
+    }
+
+    /// Seeds evaluated at different updates: A at 0, 100, 200 with 0, 0.2, 0.4; B at 0, 50,
+    /// 150 with 0, 0.3, 0.3. At 50: A reads 0.1 and B 0.3 → mean 0.2, std √((0.1² + 0.1²)/1)
+    /// = 0.141421; at 200 only A covers it → 0.4 ± 0.
+    #[test]
+    fn the_mean_curve_interpolates_each_seed() {
+        let a = [(0.0, 0.0), (100.0, 0.2), (200.0, 0.4)];
+        let b = [(0.0, 0.0), (50.0, 0.3), (150.0, 0.3)];
+        let m = mean_std_curve(&[&a, &b]);
+        let at = |x: f64| m.iter().find(|p| p.0 == x).copied().unwrap();
+        let (_, mean, std) = at(50.0);
+        assert!((mean - 0.2).abs() < 1e-12 && (std - 0.141_421).abs() < 1e-6);
+        assert_eq!(at(200.0), (200.0, 0.4, 0.0));
+        let (m, sd) = mean_std(&[0.2, 0.4]);
+        assert!((m - 0.3).abs() < 1e-12 && (sd - 0.141_421).abs() < 1e-6);
+    }
+
+    /// Baseline B: 0.1 at 100, 0.3 at 200 (its best), 0.25 at 300 → n_B = 200. Method A: 0.2 at
+    /// 100, 0.4 at 150 → reaches 0.3 half way, at 125: SEI = 125 / 200 = 0.625. A method that
+    /// never reaches 0.3 has no SEI.
+    #[test]
+    fn sei_is_the_ratio_of_updates_to_the_baselines_best() {
+        let b = [(100.0, 0.1), (200.0, 0.3), (300.0, 0.25)];
+        let a = [(100.0, 0.2), (150.0, 0.4)];
+        assert_eq!(updates_to_reach(&b, 0.3), Some(200.0));
+        assert_eq!(updates_to_reach(&a, 0.3), Some(125.0));
+        assert_eq!(sei(&a, &b), Some(0.625));
+        assert_eq!(sei(&[(100.0, 0.1), (200.0, 0.2)], &b), None);
+        assert_eq!(sei(&a, &[(100.0, 0.0)]), None);
+    }
+}
