@@ -2,7 +2,7 @@
 //! by [`init`]), its losses ([`loss`]), the AMSGrad optimiser with gradient clipping
 //! ([`optim`]), one optimizer step over episodes and a SupCon batch ([`train`]), checkpoints
 //! ([`checkpoint`]), the process of a training run ([`process`]) and the speed benchmark
-//! ([`bench`]).
+//! ([`bench`](mod@bench)).
 //!
 //! On the CPU the conv block and the episode's unrolled LSTM run as fused ops with their own
 //! backward (crate-private modules `fused` and `lstm`, checked against candle's stock ops).
