@@ -12,18 +12,7 @@ fn main() -> ExitCode {
             return ExitCode::SUCCESS;
         }
         Err(e) => {
-            // clap's first paragraph on one line; the usage and tips that follow are in --help.
-            let text = e.to_string();
-            let first: Vec<&str> = text
-                .lines()
-                .take_while(|l| !l.trim().is_empty())
-                .map(str::trim)
-                .collect();
-            let message = first.join(" ");
-            eprintln!(
-                "actor: {} (see `actor --help`)",
-                message.trim_start_matches("error: ")
-            );
+            eprintln!("{}", proto::usage::one_line("actor", &e.to_string()));
             return ExitCode::from(2);
         }
     };

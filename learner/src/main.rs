@@ -155,16 +155,7 @@ fn main() -> ExitCode {
             return ExitCode::SUCCESS;
         }
         Err(e) => {
-            let text = e.to_string();
-            let first: Vec<&str> = text
-                .lines()
-                .take_while(|l| !l.trim().is_empty())
-                .map(str::trim)
-                .collect();
-            eprintln!(
-                "learner: {} (see `learner --help`)",
-                first.join(" ").trim_start_matches("error: ")
-            );
+            eprintln!("{}", proto::usage::one_line("learner", &e.to_string()));
             return ExitCode::from(2);
         }
     };

@@ -22,6 +22,7 @@ pub mod rollout;
 pub mod run_files;
 pub mod sampling;
 pub mod services;
+pub mod usage;
 pub mod version;
 pub mod weights;
 

@@ -127,20 +127,6 @@ impl RunArgs {
     }
 }
 
-fn one_line_usage_error(e: clap::Error) -> ExitCode {
-    let text = e.to_string();
-    let first: Vec<&str> = text
-        .lines()
-        .take_while(|l| !l.trim().is_empty())
-        .map(str::trim)
-        .collect();
-    eprintln!(
-        "storage-daemon: {} (see `storage-daemon --help`)",
-        first.join(" ").trim_start_matches("error: ")
-    );
-    ExitCode::from(2)
-}
-
 fn main() -> ExitCode {
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
@@ -148,7 +134,13 @@ fn main() -> ExitCode {
             print!("{e}");
             return ExitCode::SUCCESS;
         }
-        Err(e) => return one_line_usage_error(e),
+        Err(e) => {
+            eprintln!(
+                "{}",
+                proto::usage::one_line("storage-daemon", &e.to_string())
+            );
+            return ExitCode::from(2);
+        }
     };
     tracing_subscriber::fmt()
         .with_target(false)
