@@ -117,7 +117,7 @@ pub fn print(run_dir: &Path, json: bool) -> Result<()> {
     let totals = state.storage().totals();
     for r in state.report() {
         println!(
-            "{:<8} {:>6} {:>8} {:>6.1}% {:>9} {:>9} {:>7.1}% {:>7.1}% {:>8.2} {:>7.1}%",
+            "{:<8} {:>6} {:>8} {:>6.1}% {:>9} {:>9} {:>7.1}% {:>7.1}% {:>8.2e} {:>7.1}%",
             targets[r.target].class.name(),
             targets[r.target].difficulty.name(),
             r.stored,

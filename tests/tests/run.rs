@@ -41,6 +41,8 @@ fn small_run<'a>(bin: &'a str, dir: &'a str, prefix: &'a str, updates: &'a str) 
         "50",
         "--eval-episodes",
         "20",
+        "--snapshot-secs",
+        "2",
     ]
 }
 
@@ -173,25 +175,44 @@ fn a_bad_flag_is_one_line_and_starts_nothing() {
     }
 }
 
+/// A process's command line, word by word.
+fn cmdline(pid: i32) -> Vec<String> {
+    std::fs::read(format!("/proc/{pid}/cmdline"))
+        .unwrap_or_default()
+        .split(|&b| b == 0)
+        .map(|w| String::from_utf8_lossy(w).into_owned())
+        .collect()
+}
+
+/// Its parent's process id.
+fn parent_of(pid: i32) -> Option<i32> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // pid (comm) state ppid …: the name may hold spaces, so split after its closing paren.
+    stat.rsplit_once(')')?
+        .1
+        .split_whitespace()
+        .nth(1)?
+        .parse()
+        .ok()
+}
+
 /// The newest process of the run `prefix` whose binary is `name` (found by `--prefix P` on its
-/// command line).
+/// command line), leaving out children of a process of the same binary: the daemon's forked
+/// snapshot writer has the daemon's command line.
 fn pid_of(name: &str, prefix: &str) -> Option<i32> {
+    let is = |words: &[String]| {
+        words
+            .first()
+            .is_some_and(|w| w.ends_with(&format!("/{name}")))
+            && words.iter().any(|w| w == prefix)
+    };
     let mut found = None;
     for entry in std::fs::read_dir("/proc").ok()?.flatten() {
         let Ok(pid) = entry.file_name().to_string_lossy().parse::<i32>() else {
             continue;
         };
-        let Ok(cmd) = std::fs::read(entry.path().join("cmdline")) else {
-            continue;
-        };
-        let words: Vec<String> = cmd
-            .split(|&b| b == 0)
-            .map(|w| String::from_utf8_lossy(w).into_owned())
-            .collect();
-        let exe_is = words
-            .first()
-            .is_some_and(|w| w.ends_with(&format!("/{name}")));
-        if exe_is && words.iter().any(|w| w == prefix) && found.is_none_or(|f| pid > f) {
+        let forked = parent_of(pid).is_some_and(|p| is(&cmdline(p)));
+        if is(&cmdline(pid)) && !forked && found.is_none_or(|f| pid > f) {
             found = Some(pid);
         }
     }
@@ -294,7 +315,7 @@ fn a_killed_actor_is_restarted_and_the_run_goes_on() {
 /// kill -9 of the daemon: restarted from its snapshot, with at least the snapshot's counts.
 #[test]
 fn a_killed_daemon_comes_back_from_its_snapshot() {
-    let mut run = Background::start("kill-daemon", "300", &[]);
+    let mut run = Background::start("kill-daemon", "500", &[]);
     let snapshot = wait_for("a snapshot past warm-up", LONG, || {
         let j = run.inspect();
         (j["warming_up"] == false).then_some(j)
@@ -303,7 +324,7 @@ fn a_killed_daemon_comes_back_from_its_snapshot() {
     kill_9(daemon);
     run.wait_for_log("restarting it from its snapshot");
     run.wait_for_log("restored");
-    run.finishes(300);
+    run.finishes(500);
     let (end, start) = (total_collected(&run.inspect()), total_collected(&snapshot));
     assert!(end >= start, "counts went back: {end} < {start}");
 }
