@@ -235,7 +235,8 @@ pub fn run(cli: Cli) -> Result<()> {
             let (policy, map, updates) = eval::load_policy(&path)?;
             let results =
                 eval::play_greedy(&policy, map, args.episodes, args.seed, args.batch as usize)?;
-            let evaluation = eval::score(map, &path, updates, &results);
+            let values = eval::values_or_warn(&policy, &args.run_dir, map);
+            let evaluation = eval::score(map, &path, updates, &results, &values);
             if args.record {
                 eval::record(&args.run_dir, map, &evaluation)?;
             }

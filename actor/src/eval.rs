@@ -35,6 +35,9 @@ pub struct TargetScore {
     pub success_rate: f64,
     /// 95 % Wilson interval.
     pub ci95: (f64, f64),
+    /// The policy's mean value of the target's newest goal states in the run's storage
+    /// snapshot ([`goal_state_values`]); `None` without any.
+    pub goal_state_value: Option<f64>,
 }
 
 /// A checkpoint's evaluation.
@@ -51,6 +54,7 @@ pub struct Evaluation {
     /// Of which succeeded.
     pub successes: u64,
     /// Overall success rate.
+    #[serde(rename = "overall_success_rate")]
     pub success_rate: f64,
     /// 95 % Wilson interval.
     pub ci95: (f64, f64),
@@ -182,12 +186,65 @@ pub fn play_greedy(
     Ok(results)
 }
 
-/// Scores `results` per target and overall.
+/// Goal states per target whose value an evaluation reports, as in the paper's figures 6 and 13.
+pub const VALUE_GOAL_STATES: usize = 10;
+
+/// The policy's value of the newest `per_target` goal states of each target in the run's
+/// goal-storage snapshot, averaged per target: each stack is fed with its own target as the
+/// instruction and a fresh LSTM state, as if the episode began there. `None` for a target with
+/// no goal state; all `None` while the run has no snapshot yet.
+pub fn goal_state_values(
+    policy: &Policy,
+    run_dir: &Path,
+    map: MapName,
+    per_target: usize,
+) -> Result<Vec<Option<f64>>> {
+    let n = map.targets().len();
+    if !storage_daemon::snapshot::exists(run_dir) {
+        return Ok(vec![None; n]);
+    }
+    let newest = storage_daemon::snapshot::newest_goal_states(run_dir, per_target)?;
+    if newest.map != map.as_str() {
+        bail!(
+            "the goal storage of {} is of map {}, the checkpoint of {map}",
+            run_dir.display(),
+            newest.map
+        );
+    }
+    let device = Device::Cpu;
+    let lstm = policy.config().lstm;
+    newest
+        .stacks
+        .iter()
+        .enumerate()
+        .map(|(x, stacks)| {
+            if stacks.is_empty() {
+                return Ok(None);
+            }
+            let b = stacks.len();
+            let out = policy.step(
+                &Tensor::from_vec(stacks.concat(), (b, 16, 42, 42), &device)?,
+                &Tensor::from_vec(vec![x as u32; b], b, &device)?,
+                &LstmState {
+                    h: Tensor::zeros((b, lstm), candle_core::DType::F32, &device)?,
+                    c: Tensor::zeros((b, lstm), candle_core::DType::F32, &device)?,
+                },
+            )?;
+            let values = out.value.to_vec1::<f32>()?;
+            Ok(Some(
+                values.iter().map(|&v| f64::from(v)).sum::<f64>() / b as f64,
+            ))
+        })
+        .collect()
+}
+
+/// Scores `results` per target and overall; `values` are the targets' goal-state values.
 pub fn score(
     map: MapName,
     checkpoint: &Path,
     updates: u64,
     results: &[(usize, bool)],
+    values: &[Option<f64>],
 ) -> Evaluation {
     let specs = map.targets();
     let targets: Vec<TargetScore> = specs
@@ -208,6 +265,7 @@ pub fn score(
                     successes as f64 / episodes as f64
                 },
                 ci95: wilson_interval(successes, episodes),
+                goal_state_value: values.get(x).copied().flatten(),
             }
         })
         .collect();
@@ -239,19 +297,20 @@ impl Evaluation {
             100.0 * self.ci95.1
         );
         out += &format!(
-            "{:<10} {:>7} {:>9} {:>10} {:>9}  95% interval\n",
-            "target", "kind", "episodes", "successes", "success"
+            "{:<10} {:>7} {:>9} {:>10} {:>9}  {:<14} {:>10}\n",
+            "target", "kind", "episodes", "successes", "success", "95% interval", "goal value"
         );
         for t in &self.targets {
             out += &format!(
-                "{:<10} {:>7} {:>9} {:>10} {:>8.1}%  [{:.1}, {:.1}]\n",
+                "{:<10} {:>7} {:>9} {:>10} {:>8.1}%  {:<14} {:>10}\n",
                 t.name,
                 t.difficulty,
                 t.episodes,
                 t.successes,
                 100.0 * t.success_rate,
-                100.0 * t.ci95.0,
-                100.0 * t.ci95.1
+                format!("[{:.1}, {:.1}]", 100.0 * t.ci95.0, 100.0 * t.ci95.1),
+                t.goal_state_value
+                    .map_or("-".to_string(), |v| format!("{v:.4}"))
             );
         }
         out
@@ -262,6 +321,9 @@ impl Evaluation {
         let mut h = "updates,episodes,success_rate,ci_low,ci_high".to_string();
         for spec in map.targets() {
             h += &format!(",sr_{}", spec.class.name());
+        }
+        for spec in map.targets() {
+            h += &format!(",v_{}", spec.class.name());
         }
         h
     }
@@ -274,6 +336,11 @@ impl Evaluation {
         );
         for t in &self.targets {
             r += &format!(",{:.4}", t.success_rate);
+        }
+        for t in &self.targets {
+            r += &t
+                .goal_state_value
+                .map_or(",".to_string(), |v| format!(",{v:.5}"));
         }
         r
     }
@@ -294,6 +361,15 @@ pub fn record(run_dir: &Path, map: MapName, evaluation: &Evaluation) -> Result<(
     }
     writeln!(file, "{}", evaluation.csv_row())?;
     Ok(())
+}
+
+/// [`goal_state_values`] of the run, or none with a warning when its snapshot cannot be read:
+/// the success rates are the evaluation, the values an extra.
+pub fn values_or_warn(policy: &Policy, run_dir: &Path, map: MapName) -> Vec<Option<f64>> {
+    goal_state_values(policy, run_dir, map, VALUE_GOAL_STATES).unwrap_or_else(|e| {
+        tracing::warn!("no goal-state values this evaluation: {e:#}");
+        vec![None; map.targets().len()]
+    })
 }
 
 /// The update counts already in the run's `eval.csv`.
@@ -335,7 +411,8 @@ pub fn evaluate_all(
             }
             let (policy, map, updates) = load_policy(&path)?;
             let results = play_greedy(&policy, map, episodes, seed, batch)?;
-            let evaluation = score(map, &path, updates, &results);
+            let values = values_or_warn(&policy, run_dir, map);
+            let evaluation = score(map, &path, updates, &results, &values);
             record(run_dir, map, &evaluation)?;
             tracing::info!(
                 "checkpoint of {updates} updates: {:.1}% of {episodes} greedy episodes ({})",
@@ -370,7 +447,8 @@ mod tests {
     #[test]
     fn scores_count_per_target_and_overall() {
         let results = [(0, true), (0, false), (2, true), (1, false)];
-        let e = score(MapName::Studio2N2H, Path::new("c"), 7, &results);
+        let values = [Some(0.5), None, Some(-0.25), None];
+        let e = score(MapName::Studio2N2H, Path::new("c"), 7, &results, &values);
         assert_eq!((e.episodes, e.successes, e.success_rate), (4, 2, 0.5));
         let t = &e.targets;
         assert_eq!(
@@ -384,9 +462,77 @@ mod tests {
         assert_eq!((t[3].episodes, t[3].ci95), (0, (0.0, 1.0)));
         assert_eq!(
             Evaluation::csv_header(MapName::Studio2N2H),
-            "updates,episodes,success_rate,ci_low,ci_high,sr_Card,sr_Armor,sr_Skull,sr_Bonus"
+            "updates,episodes,success_rate,ci_low,ci_high,sr_Card,sr_Armor,sr_Skull,sr_Bonus,\
+             v_Card,v_Armor,v_Skull,v_Bonus"
         );
         assert!(e.csv_row().starts_with("7,4,0.5000,"), "{}", e.csv_row());
+        assert!(
+            e.csv_row().ends_with(",0.0000,0.50000,,-0.25000,"),
+            "{}",
+            e.csv_row()
+        );
+        assert_eq!(t[2].goal_state_value, Some(-0.25));
+    }
+
+    /// A snapshot holding 12 goal states of Card (the two oldest black, the ten newest
+    /// grey) and one of Skull: Card's value is the mean of the ten newest, each valued alone
+    /// with Card as the instruction and a zero LSTM state; Armor and Bonus have none; without
+    /// a snapshot nothing is valued.
+    #[test]
+    fn goal_state_values_are_of_the_newest_ten_per_target() {
+        use storage_daemon::{config::DaemonConfig, state::State, storage::Entry};
+        let dir = std::env::temp_dir().join(format!("lsa-values-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let map = MapName::Studio2N2H;
+        let policy = Policy::new(
+            &ModelConfig::paper(4),
+            SeededInit::inference_builder(9, &Device::Cpu),
+        )
+        .unwrap();
+        assert_eq!(
+            goal_state_values(&policy, &dir, map, 10).unwrap(),
+            vec![None; 4]
+        );
+        let mut state = State::new(DaemonConfig::new(map, "lsa").unwrap());
+        let stack = |i: usize| -> Vec<u8> {
+            let base = if i < 2 { 0 } else { 60 + 13 * i };
+            (0..STACK_BYTES).map(|p| (base + p % 7) as u8).collect()
+        };
+        let entry = |label| Entry {
+            label,
+            actor_id: 0,
+            episode_id: 0,
+            arrival_update: 0,
+        };
+        for i in 0..12 {
+            state.add_goal(entry(0), &stack(i)).unwrap();
+        }
+        state.add_goal(entry(2), &stack(20)).unwrap();
+        storage_daemon::snapshot::write(&state, &dir).unwrap();
+        let alone = |s: Vec<u8>, x: u32| -> f64 {
+            let zero = Tensor::zeros((1, 256), candle_core::DType::F32, &Device::Cpu).unwrap();
+            let out = policy
+                .step(
+                    &Tensor::from_vec(s, (1, 16, 42, 42), &Device::Cpu).unwrap(),
+                    &Tensor::from_vec(vec![x], 1, &Device::Cpu).unwrap(),
+                    &LstmState {
+                        h: zero.clone(),
+                        c: zero,
+                    },
+                )
+                .unwrap();
+            f64::from(out.value.to_vec1::<f32>().unwrap()[0])
+        };
+        let card = (2..12).map(|i| alone(stack(i), 0)).sum::<f64>() / 10.0;
+        let values = goal_state_values(&policy, &dir, map, 10).unwrap();
+        assert!(
+            (values[0].unwrap() - card).abs() < 1e-5,
+            "{values:?} vs {card}"
+        );
+        assert!((values[2].unwrap() - alone(stack(20), 2)).abs() < 1e-5);
+        assert_eq!((values[1], values[3]), (None, None));
+        std::fs::remove_dir_all(dir).unwrap();
     }
 
     /// The same seed gives the same instructions and episodes whatever the batch size: a

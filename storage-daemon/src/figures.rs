@@ -93,7 +93,7 @@ pub fn draw_all(run_dir: &Path) -> Result<Vec<PathBuf>> {
         written.extend(learner_figures(run_dir, &plots)?);
     }
     if run_dir.join(EVAL_CSV).exists() {
-        written.push(eval_figure(run_dir, &plots)?);
+        written.extend(eval_figures(run_dir, &plots)?);
     }
     Ok(written)
 }
@@ -165,8 +165,9 @@ pub fn learner_figures(run_dir: &Path, plots: &Path) -> Result<Vec<PathBuf>> {
     Ok(written)
 }
 
-/// Greedy success of each evaluated checkpoint, overall and per target.
-pub fn eval_figure(run_dir: &Path, plots: &Path) -> Result<PathBuf> {
+/// Greedy success of each evaluated checkpoint, overall and per target; and, once evaluations
+/// hold them, the value of each target's newest goal states (the paper's figures 6 and 13).
+pub fn eval_figures(run_dir: &Path, plots: &Path) -> Result<Vec<PathBuf>> {
     let table = Table::read(&run_dir.join(EVAL_CSV))?;
     let targets: Vec<(String, String)> = table
         .header
@@ -185,7 +186,34 @@ pub fn eval_figure(run_dir: &Path, plots: &Path) -> Result<PathBuf> {
     };
     let path = plots.join("eval_success.png");
     chart.save(&path)?;
-    Ok(path)
+    let mut written = vec![path];
+    let values: Vec<(String, String)> = table
+        .header
+        .iter()
+        .filter_map(|h| h.strip_prefix("v_"))
+        .map(|name| (name.to_string(), format!("v_{name}")))
+        .collect();
+    let columns: Vec<(&str, &str)> = values
+        .iter()
+        .map(|(n, c)| (n.as_str(), c.as_str()))
+        .collect();
+    let series = column_series(&table, "updates", &columns)?;
+    if series
+        .iter()
+        .any(|s| s.points.iter().any(|p| p.1.is_finite()))
+    {
+        let chart = Chart {
+            title: "value of each target's newest 10 goal states".into(),
+            x_label: "learner updates".into(),
+            y_label: "value".into(),
+            series,
+            y_range: None,
+        };
+        let path = plots.join("goal_state_values.png");
+        chart.save(&path)?;
+        written.push(path);
+    }
+    Ok(written)
 }
 
 /// The storage diagnostics, one figure per measure, one line per target.
@@ -243,7 +271,8 @@ mod tests {
     use super::*;
 
     /// A storage.csv of two reports for two targets gives five figures, and each figure's
-    /// series are the targets with their two points.
+    /// series are the targets with their two points; with eval.csv's two (success, and the
+    /// goal-state values, Skull's first missing), seven.
     #[test]
     fn storage_csv_becomes_five_figures_with_a_line_per_target() {
         let dir = std::env::temp_dir().join(format!("lsa-figures-{}", std::process::id()));
@@ -269,8 +298,8 @@ mod tests {
         assert_eq!(series[1].points, vec![(0.0, 0.0), (50.0, 0.05)]);
         std::fs::write(
             dir.join(EVAL_CSV),
-            "updates,episodes,success_rate,ci_low,ci_high,sr_Card,sr_Skull\n\
-             5000,500,0.1,0.08,0.13,0.2,0.0\n10000,500,0.3,0.26,0.34,0.5,0.1\n",
+            "updates,episodes,success_rate,ci_low,ci_high,sr_Card,sr_Skull,v_Card,v_Skull\n\
+             5000,500,0.1,0.08,0.13,0.2,0.0,0.41,\n10000,500,0.3,0.26,0.34,0.5,0.1,0.52,0.07\n",
         )
         .unwrap();
         let eval = Table::read(&dir.join(EVAL_CSV)).unwrap();
@@ -282,7 +311,8 @@ mod tests {
         .unwrap();
         assert_eq!(curves[1].points, vec![(5000.0, 0.0), (10000.0, 0.1)]);
         let written = draw_all(&dir).unwrap();
-        assert_eq!(written.len(), 6);
+        assert_eq!(written.len(), 7);
+        assert!(written[6].ends_with("goal_state_values.png"));
         for path in written {
             let img = image::open(&path).unwrap();
             assert_eq!(

@@ -285,30 +285,47 @@ pub fn exists(dir: &Path) -> bool {
     dir.join(FILE_NAME).exists()
 }
 
-/// Reads `dir/storage.snapshot` into a state for `config`; a file made with another map,
-/// capacity or window is refused.
-pub fn read(dir: &Path, config: &DaemonConfig) -> Result<State, SnapshotError> {
-    let path = dir.join(FILE_NAME);
-    let file = File::open(&path).map_err(|source| SnapshotError::Io {
-        path: path.clone(),
+/// Everything of a snapshot before its stacks, checked for consistency with itself only.
+struct Front {
+    map: String,
+    capacity: u64,
+    window: u64,
+    targets: usize,
+    inserted: u64,
+    learner_updates: u64,
+    decided_at: u64,
+    focus: Option<usize>,
+    totals: Totals,
+    queried: Vec<u64>,
+    previous_rates: Vec<f64>,
+    histories: Vec<Vec<u8>>,
+    entries: Vec<Entry>,
+}
+
+fn corrupt(path: &Path, why: String) -> SnapshotError {
+    SnapshotError::Corrupt {
+        path: path.to_path_buf(),
+        why,
+    }
+}
+
+/// Opens `path` for reading through a checksumming reader.
+fn open(path: &Path) -> Result<Reading<'_, BufReader<File>>, SnapshotError> {
+    let file = File::open(path).map_err(|source| SnapshotError::Io {
+        path: path.to_path_buf(),
         source,
     })?;
-    let mut r = Reading {
+    Ok(Reading {
         inner: BufReader::with_capacity(1 << 20, file),
         sum: Checksum::new(),
-        path: &path,
-    };
-    let corrupt = |why: String| SnapshotError::Corrupt {
-        path: path.clone(),
-        why,
-    };
-    let mismatch = |what, found: String, expected: String| SnapshotError::Mismatch {
-        path: path.clone(),
-        what,
-        found,
-        expected,
-    };
+        path,
+    })
+}
 
+/// Reads the front of a snapshot: magic, format, header, per-target totals and windows, and
+/// the entries.
+fn read_front<R: Read>(r: &mut Reading<'_, R>) -> Result<Front, SnapshotError> {
+    let path = r.path.to_path_buf();
     let mut magic = [0u8; 8];
     r.fill(&mut magic, "magic bytes")?;
     if &magic != MAGIC {
@@ -323,33 +340,16 @@ pub fn read(dir: &Path, config: &DaemonConfig) -> Result<State, SnapshotError> {
     }
     let map_len = r.u32("header")? as usize;
     if map_len > 64 {
-        return Err(corrupt(format!("a map name of {map_len} bytes")));
+        return Err(corrupt(&path, format!("a map name of {map_len} bytes")));
     }
     let mut map = vec![0u8; map_len];
     r.fill(&mut map, "header")?;
     let map = String::from_utf8_lossy(&map).into_owned();
-    if map != config.map.as_str() {
-        return Err(mismatch("map", map, config.map.to_string()));
-    }
     let capacity = r.u64("header")?;
-    if capacity != config.capacity as u64 {
-        return Err(mismatch(
-            "capacity",
-            capacity.to_string(),
-            config.capacity.to_string(),
-        ));
-    }
     let window = r.u64("header")?;
-    if window != config.window as u64 {
-        return Err(mismatch(
-            "success window",
-            window.to_string(),
-            config.window.to_string(),
-        ));
-    }
     let n = r.u32("header")? as usize;
-    if n != config.targets() {
-        return Err(corrupt(format!("{n} targets for {map}")));
+    if n > 64 {
+        return Err(corrupt(&path, format!("{n} targets")));
     }
     let inserted = r.u64("header")?;
     let learner_updates = r.u64("header")?;
@@ -357,7 +357,7 @@ pub fn read(dir: &Path, config: &DaemonConfig) -> Result<State, SnapshotError> {
     let focus = match r.u64("header")? {
         u64::MAX => None,
         f if (f as usize) < n => Some(f as usize),
-        f => return Err(corrupt(format!("focused target {f} of {n}"))),
+        f => return Err(corrupt(&path, format!("focused target {f} of {n}"))),
     };
 
     let mut totals = Totals {
@@ -366,28 +366,27 @@ pub fn read(dir: &Path, config: &DaemonConfig) -> Result<State, SnapshotError> {
     };
     let mut queried = vec![0; n];
     let mut previous_rates = vec![0.0; n];
-    let mut windows = SuccessWindows::new(n, config.window);
+    let mut histories = Vec::with_capacity(n);
     for x in 0..n {
         totals.collected[x] = r.u64("per-target totals")?;
         totals.sampled[x] = r.u64("per-target totals")?;
         queried[x] = r.u64("per-target totals")?;
         previous_rates[x] = f64::from_bits(r.u64("per-target totals")?);
         let len = r.u32("success windows")? as usize;
-        if len > config.window {
-            return Err(corrupt(format!("a window of {len} episodes")));
+        if len as u64 > window {
+            return Err(corrupt(&path, format!("a window of {len} episodes")));
         }
         let mut history = vec![0u8; len];
         r.fill(&mut history, "success windows")?;
-        for outcome in history {
-            windows.record(x, outcome != 0);
-        }
+        histories.push(history);
     }
 
     let held = r.u64("entries")? as usize;
-    if held > config.capacity || (held < config.capacity && inserted != held as u64) {
-        return Err(corrupt(format!(
-            "{held} entries after {inserted} inserts into {capacity}"
-        )));
+    if held as u64 > capacity || ((held as u64) < capacity && inserted != held as u64) {
+        return Err(corrupt(
+            &path,
+            format!("{held} entries after {inserted} inserts into {capacity}"),
+        ));
     }
     let mut entries = Vec::with_capacity(held);
     let mut raw = [0u8; 24];
@@ -395,7 +394,7 @@ pub fn read(dir: &Path, config: &DaemonConfig) -> Result<State, SnapshotError> {
         r.fill(&mut raw, "entries")?;
         let label = u32::from_le_bytes(raw[0..4].try_into().unwrap());
         if label as usize >= n {
-            return Err(corrupt(format!("label {label} of {n} targets")));
+            return Err(corrupt(&path, format!("label {label} of {n} targets")));
         }
         entries.push(Entry {
             label,
@@ -404,6 +403,66 @@ pub fn read(dir: &Path, config: &DaemonConfig) -> Result<State, SnapshotError> {
             arrival_update: u64::from_le_bytes(raw[16..24].try_into().unwrap()),
         });
     }
+    Ok(Front {
+        map,
+        capacity,
+        window,
+        targets: n,
+        inserted,
+        learner_updates,
+        decided_at,
+        focus,
+        totals,
+        queried,
+        previous_rates,
+        histories,
+        entries,
+    })
+}
+
+/// Reads `dir/storage.snapshot` into a state for `config`; a file made with another map,
+/// capacity or window is refused.
+pub fn read(dir: &Path, config: &DaemonConfig) -> Result<State, SnapshotError> {
+    let path = dir.join(FILE_NAME);
+    let mut r = open(&path)?;
+    let front = read_front(&mut r)?;
+    let mismatch = |what, found: String, expected: String| SnapshotError::Mismatch {
+        path: path.clone(),
+        what,
+        found,
+        expected,
+    };
+    if front.map != config.map.as_str() {
+        return Err(mismatch("map", front.map, config.map.to_string()));
+    }
+    if front.capacity != config.capacity as u64 {
+        return Err(mismatch(
+            "capacity",
+            front.capacity.to_string(),
+            config.capacity.to_string(),
+        ));
+    }
+    if front.window != config.window as u64 {
+        return Err(mismatch(
+            "success window",
+            front.window.to_string(),
+            config.window.to_string(),
+        ));
+    }
+    if front.targets != config.targets() {
+        return Err(corrupt(
+            &path,
+            format!("{} targets for {}", front.targets, front.map),
+        ));
+    }
+    let mut windows = SuccessWindows::new(front.targets, config.window);
+    for (x, history) in front.histories.iter().enumerate() {
+        for &outcome in history {
+            windows.record(x, outcome != 0);
+        }
+    }
+    let held = front.entries.len();
+    let (inserted, totals, entries) = (front.inserted, front.totals, front.entries);
     let mut storage = GoalStorage::restore(config.capacity, entries, inserted, totals);
     r.fill(storage.occupied_stacks_mut(), "stacks")?;
     debug_assert_eq!(storage.occupied_stacks().len(), held * STACK_BYTES);
@@ -417,7 +476,10 @@ pub fn read(dir: &Path, config: &DaemonConfig) -> Result<State, SnapshotError> {
             part: "checksum",
         })?;
     if u64::from_le_bytes(stored) != expected {
-        return Err(corrupt("the checksum does not match the content".into()));
+        return Err(corrupt(
+            &path,
+            "the checksum does not match the content".into(),
+        ));
     }
     let mut rest = [0u8; 1];
     if r.inner
@@ -428,18 +490,82 @@ pub fn read(dir: &Path, config: &DaemonConfig) -> Result<State, SnapshotError> {
         })?
         != 0
     {
-        return Err(corrupt("bytes after the checksum".into()));
+        return Err(corrupt(&path, "bytes after the checksum".into()));
     }
 
     let mut state = State::new(config.clone());
     state.storage = storage;
     state.windows = windows;
-    state.previous_rates = previous_rates;
-    state.focus = focus;
-    state.queried = queried;
-    state.learner_updates = learner_updates;
-    state.decided_at = decided_at;
+    state.previous_rates = front.previous_rates;
+    state.focus = front.focus;
+    state.queried = front.queried;
+    state.learner_updates = front.learner_updates;
+    state.decided_at = front.decided_at;
     Ok(state)
+}
+
+/// The newest goal states of each target in a snapshot, as an evaluation reads them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NewestGoalStates {
+    /// The map of the run.
+    pub map: String,
+    /// Learner updates the daemon had seen when it wrote the snapshot.
+    pub learner_updates: u64,
+    /// Per target, its newest stacks, newest first.
+    pub stacks: Vec<Vec<Vec<u8>>>,
+}
+
+/// Reads the newest `per_target` goal states of each target from `dir/storage.snapshot`,
+/// seeking to their stacks rather than reading the whole file (a full storage is 2.8 GB), so
+/// the checksum is not verified. The file is opened once: a snapshot renamed over it meanwhile
+/// does not change what is read.
+pub fn newest_goal_states(
+    dir: &Path,
+    per_target: usize,
+) -> Result<NewestGoalStates, SnapshotError> {
+    use std::io::{Seek, SeekFrom};
+    let path = dir.join(FILE_NAME);
+    let mut r = open(&path)?;
+    let front = read_front(&mut r)?;
+    let stacks_at = r.sum.length;
+    let mut file = r.inner.into_inner();
+    let io = |source| SnapshotError::Io {
+        path: path.clone(),
+        source,
+    };
+    let held = front.entries.len() as u64;
+    let mut stacks = vec![Vec::new(); front.targets];
+    // Slot `inserted mod capacity` is written next, so the newest is the one before it; `age`
+    // never exceeds `inserted - 1`.
+    for age in 0..held {
+        let slot = (front.inserted - 1 - age) % front.capacity;
+        let label = front.entries[slot as usize].label as usize;
+        if stacks[label].len() >= per_target {
+            if stacks.iter().all(|s| s.len() >= per_target) {
+                break;
+            }
+            continue;
+        }
+        let mut stack = vec![0u8; STACK_BYTES];
+        file.seek(SeekFrom::Start(stacks_at + slot * STACK_BYTES as u64))
+            .map_err(io)?;
+        file.read_exact(&mut stack).map_err(|source| {
+            if source.kind() == io::ErrorKind::UnexpectedEof {
+                SnapshotError::Truncated {
+                    path: path.clone(),
+                    part: "stacks",
+                }
+            } else {
+                io(source)
+            }
+        })?;
+        stacks[label].push(stack);
+    }
+    Ok(NewestGoalStates {
+        map: front.map,
+        learner_updates: front.learner_updates,
+        stacks,
+    })
 }
 
 #[cfg(test)]
@@ -555,6 +681,41 @@ mod tests {
         let mut maze = config();
         maze.map = MapName::Maze2N2H;
         check(&good, &maze, "map studio-2n2h, this run has maze-2n2h");
+        std::fs::remove_dir_all(dir).unwrap();
+    }
+
+    /// Of busy_state's 11 inserts into 8 slots (label i mod 3, stack bytes 7i), slots hold
+    /// i = 3..=10: label 0 has 3, 6, 9; label 1 has 4, 7, 10; label 2 has 5, 8; label 3 none.
+    /// The newest two of each, newest first, are bytes (63, 42), (70, 49), (56, 35); asking
+    /// for five gives what there is.
+    #[test]
+    fn the_newest_goal_states_of_each_target_are_read_by_seeking() {
+        let dir = scratch("newest");
+        write(&busy_state(), &dir).unwrap();
+        let firsts = |n| -> Vec<Vec<u8>> {
+            let newest = newest_goal_states(&dir, n).unwrap();
+            assert_eq!(
+                (newest.map.as_str(), newest.learner_updates),
+                ("studio-2n2h", 120)
+            );
+            assert!(
+                newest
+                    .stacks
+                    .iter()
+                    .flatten()
+                    .all(|s| s.len() == STACK_BYTES)
+            );
+            newest
+                .stacks
+                .iter()
+                .map(|t| t.iter().map(|s| s[0]).collect())
+                .collect()
+        };
+        assert_eq!(
+            firsts(2),
+            [vec![63, 42], vec![70, 49], vec![56, 35], vec![]]
+        );
+        assert_eq!(firsts(5)[0], [63, 42, 21]);
         std::fs::remove_dir_all(dir).unwrap();
     }
 

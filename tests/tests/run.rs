@@ -124,6 +124,15 @@ fn a_short_run_learns_fills_the_storage_evaluates_and_stops_at_its_budget() {
         .map(|r| r[0].parse().unwrap())
         .collect();
     assert_eq!(evaluated, [50, 100, 150], "{evaluated:?}");
+    // Each evaluation also values the newest goal states of the targets the storage holds (a
+    // snapshot is written every 2 s, so the last one has some): 5 columns, 4 rates, 4 values.
+    let rows = csv_rows(&dir.join("eval.csv"));
+    assert!(rows.iter().all(|r| r.len() == 13), "{rows:?}");
+    let valued = rows[2][9..]
+        .iter()
+        .filter(|v| v.parse::<f64>().is_ok())
+        .count();
+    assert!(valued >= 1, "no goal-state value in {:?}", rows[2]);
     for f in [
         "run.json",
         "storage-daemon.json",
@@ -131,6 +140,7 @@ fn a_short_run_learns_fills_the_storage_evaluates_and_stops_at_its_budget() {
         "storage.snapshot",
         "plots/success_rate.png",
         "plots/eval_success.png",
+        "plots/goal_state_values.png",
         "plots/learner_losses.png",
     ] {
         assert!(dir.join(f).exists(), "no {f}");
