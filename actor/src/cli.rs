@@ -7,7 +7,7 @@ use clap::{Args, Parser, Subcommand};
 use proto::{Action, MapName};
 
 use crate::sim::{Env, seeded_rng, uniform_index};
-use crate::{acting, bench, eval, ipc_bench, picture, random_agent, summary};
+use crate::{acting, bench, eval, ipc_bench, picture, random_agent, summary, video};
 
 /// The L-SA actor and its built-in first-person simulator.
 #[derive(Debug, Parser)]
@@ -50,9 +50,9 @@ pub struct EvalArgs {
     /// `latest`, or the path of a checkpoint.
     #[arg(long, default_value = "latest")]
     pub checkpoint: String,
-    /// Episodes to play.
-    #[arg(long, default_value_t = 500, value_parser = clap::value_parser!(u64).range(1..))]
-    pub episodes: u64,
+    /// Episodes to play (default 500; 8 with --video).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+    pub episodes: Option<u64>,
     /// Seed of the evaluation episodes (the same for every checkpoint of a run).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -71,6 +71,19 @@ pub struct EvalArgs {
     /// Print one JSON object instead of a table.
     #[arg(long)]
     pub json: bool,
+    /// Instead of scoring, write an animated GIF of each of the first episodes into this
+    /// directory: what the agent sees beside the map from above, with the instruction, the path
+    /// and the outcome.
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["all", "record"])]
+    pub video: Option<PathBuf>,
+}
+
+impl EvalArgs {
+    /// Episodes to play: as given, else 8 videos or 500 scored episodes.
+    pub fn episodes(&self) -> u64 {
+        self.episodes
+            .unwrap_or(if self.video.is_some() { 8 } else { 500 })
+    }
 }
 
 /// `actor bench-ipc`.
@@ -216,7 +229,7 @@ pub fn run(cli: Cli) -> Result<()> {
             let stop = crate::signals::stop_requested();
             let made = eval::evaluate_all(
                 &args.run_dir,
-                args.episodes,
+                args.episodes(),
                 args.seed,
                 args.batch as usize,
                 args.watch,
@@ -233,17 +246,39 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Eval(args) => {
             let path = eval::resolve_checkpoint(&args.run_dir, &args.checkpoint)?;
             let (policy, map, updates) = eval::load_policy(&path)?;
-            let results =
-                eval::play_greedy(&policy, map, args.episodes, args.seed, args.batch as usize)?;
-            let values = eval::values_or_warn(&policy, &args.run_dir, map);
-            let evaluation = eval::score(map, &path, updates, &results, &values);
-            if args.record {
-                eval::record(&args.run_dir, map, &evaluation)?;
-            }
-            if args.json {
-                println!("{}", serde_json::to_string(&evaluation)?);
+            if let Some(dir) = &args.video {
+                let videos = video::record(&policy, map, updates, args.episodes(), args.seed, dir)?;
+                if args.json {
+                    println!("{}", serde_json::to_string(&videos)?);
+                } else {
+                    for v in &videos {
+                        println!(
+                            "{}: {} in {} steps, {}",
+                            v.path.display(),
+                            v.target,
+                            v.steps,
+                            v.outcome
+                        );
+                    }
+                }
             } else {
-                print!("{}", evaluation.to_table());
+                let results = eval::play_greedy(
+                    &policy,
+                    map,
+                    args.episodes(),
+                    args.seed,
+                    args.batch as usize,
+                )?;
+                let values = eval::values_or_warn(&policy, &args.run_dir, map);
+                let evaluation = eval::score(map, &path, updates, &results, &values);
+                if args.record {
+                    eval::record(&args.run_dir, map, &evaluation)?;
+                }
+                if args.json {
+                    println!("{}", serde_json::to_string(&evaluation)?);
+                } else {
+                    print!("{}", evaluation.to_table());
+                }
             }
         }
         Command::BenchIpc(args) => match (&args.role, &args.prefix) {
@@ -317,6 +352,7 @@ fn render(args: &RenderArgs) -> Result<()> {
     picture::write_top_down(
         env.geometry(),
         env.items(),
+        args.map.targets()[env.instruction()].class,
         &path,
         heading,
         &args.out.join("top_down.png"),

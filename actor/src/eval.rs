@@ -119,6 +119,19 @@ pub fn play_greedy(
     seed: u64,
     batch: usize,
 ) -> Result<Vec<(usize, bool)>> {
+    play_greedy_watched(policy, map, episodes, seed, batch, &mut |_, _, _| {})
+}
+
+/// [`play_greedy`], calling `watch(episode, env, outcome)` after each episode's reset and
+/// after each of its steps (with the outcome on the step that ends it).
+pub fn play_greedy_watched(
+    policy: &Policy,
+    map: MapName,
+    episodes: u64,
+    seed: u64,
+    batch: usize,
+    watch: &mut dyn FnMut(u64, &Env, Option<Outcome>),
+) -> Result<Vec<(usize, bool)>> {
     let device = Device::Cpu;
     let n_targets = map.targets().len();
     let config = policy.config().clone();
@@ -134,6 +147,7 @@ pub fn play_greedy(
             let mut rng = seeded_rng(seed, (1 << 40) | i);
             let instruction = uniform_index(&mut rng, n_targets);
             env.reset(instruction);
+            watch(i, &env, None);
             envs.push(env);
             instructions.push(instruction as u32);
         }
@@ -173,6 +187,7 @@ pub fn play_greedy(
                     .expect("three logits");
                 let action = Action::from_index(best).expect("action index");
                 outcome[k] = envs[k].step(action).outcome;
+                watch(first + k as u64, &envs[k], outcome[k]);
             }
         }
         for k in 0..count {

@@ -1,7 +1,7 @@
 //! The actor: the built-in simulator ([`sim`]) and the commands that drive it without a
 //! policy: the uniformly random agent ([`random_agent`]), pictures of what the agent sees
 //! ([`picture`]) and the simulator benchmark ([`bench`]); and the acting loop of a training run
-//! ([`acting`]) and the evaluation of a checkpoint ([`eval`]), with the learner's network as a
+//! ([`acting`]) and the evaluation of a checkpoint ([`eval`], its episodes as GIFs: [`video`]), with the learner's network as a
 //! read-only policy.
 //!
 //! The actor does not own the goal storage, the learning rules or the network's training: those belong
@@ -18,3 +18,4 @@ pub mod signals;
 pub mod sim;
 pub mod stats;
 pub mod summary;
+pub mod video;

@@ -6,7 +6,9 @@ use anyhow::{Context, Result};
 use image::{GrayImage, Luma, Rgb, RgbImage};
 use nalgebra::Point2;
 use plotters::prelude::*;
-use proto::{Difficulty, FRAME_BYTES, FRAME_STACK, OBS_HEIGHT, OBS_WIDTH, PLANE_BYTES};
+use proto::{
+    Difficulty, FRAME_BYTES, FRAME_STACK, OBS_HEIGHT, OBS_WIDTH, PLANE_BYTES, TargetClass,
+};
 
 use crate::sim::map::MapGeometry;
 use crate::sim::{Item, PLAYER_HALF_WIDTH, look};
@@ -45,18 +47,34 @@ pub fn write_stack(stack: &[u8], rgb_path: &Path, depth_path: &Path) -> Result<(
     Ok(())
 }
 
-/// Draws the map from above: walls, the 450-unit hard radius around the start, the targets
-/// (filled in their class colour, hard ones outlined in red), the agent's path and its final
-/// position and heading.
+/// Writes [`top_down`] at 640×640 to `out`.
 pub fn write_top_down(
     geometry: &MapGeometry,
     items: &[Item],
+    goal: TargetClass,
     path: &[Point2<f64>],
     heading_deg: f64,
     out: &Path,
 ) -> Result<()> {
-    let draw = || -> Result<(), Box<dyn std::error::Error>> {
-        let root = BitMapBackend::new(out, (640, 640)).into_drawing_area();
+    top_down(geometry, items, goal, path, heading_deg, 640)?
+        .save(out)
+        .with_context(|| format!("cannot write {}", out.display()))
+}
+
+/// Draws the map from above, `size` pixels square: walls, the 450-unit hard radius around the
+/// start, the targets (filled in their class colour, hard ones outlined in red, the `goal`'s
+/// ringed in green), the agent's path and its last position and heading.
+pub fn top_down(
+    geometry: &MapGeometry,
+    items: &[Item],
+    goal: TargetClass,
+    path: &[Point2<f64>],
+    heading_deg: f64,
+    size: u32,
+) -> Result<RgbImage> {
+    let mut buffer = vec![0u8; (size * size * 3) as usize];
+    let mut draw = || -> Result<(), Box<dyn std::error::Error>> {
+        let root = BitMapBackend::with_buffer(&mut buffer, (size, size)).into_drawing_area();
         root.fill(&WHITE)?;
         let (lo, hi) = (geometry.room.min, geometry.room.max);
         let pad = 16.0;
@@ -97,6 +115,18 @@ pub fn write_top_down(
                 [(x - h, y - h), (x + h, y + h)],
                 edge.stroke_width(2),
             )))?;
+            if item.spec.class == goal {
+                let ring: Vec<(f64, f64)> = (0..=48)
+                    .map(|i| {
+                        let a = i as f64 / 48.0 * std::f64::consts::TAU;
+                        (x + 2.5 * h * a.cos(), y + 2.5 * h * a.sin())
+                    })
+                    .collect();
+                chart.draw_series(std::iter::once(PathElement::new(
+                    ring,
+                    RGBColor(0, 160, 60).stroke_width(3),
+                )))?;
+            }
         }
         let line: Vec<(f64, f64)> = path.iter().map(|p| (p.x, p.y)).collect();
         chart.draw_series(std::iter::once(PathElement::new(
@@ -124,5 +154,6 @@ pub fn write_top_down(
         root.present()?;
         Ok(())
     };
-    draw().map_err(|e| anyhow::anyhow!("cannot draw {}: {e}", out.display()))
+    draw().map_err(|e| anyhow::anyhow!("cannot draw the map from above: {e}"))?;
+    Ok(RgbImage::from_raw(size, size, buffer).expect("the buffer is size² pixels"))
 }

@@ -73,6 +73,36 @@ pub fn glyph(c: char) -> [u8; 7] {
     }
 }
 
+/// Draws `text` into `image` with its top-left corner at (`x`, `y`), each font pixel a
+/// `scale`×`scale` square; what falls outside the image is clipped.
+pub fn draw(
+    image: &mut image::RgbImage,
+    x: i64,
+    y: i64,
+    text: &str,
+    scale: u32,
+    c: image::Rgb<u8>,
+) {
+    let (w, h) = (image.width() as i64, image.height() as i64);
+    for (i, ch) in text.chars().enumerate() {
+        let gx = x + (i as u32 * ADVANCE * scale) as i64;
+        for (row, bits) in glyph(ch).iter().enumerate() {
+            for col in 0..WIDTH {
+                if bits & (0x10 >> col) == 0 {
+                    continue;
+                }
+                let px = gx + (col * scale) as i64;
+                let py = y + (row as u32 * scale) as i64;
+                for yy in py.max(0)..(py + scale as i64).min(h) {
+                    for xx in px.max(0)..(px + scale as i64).min(w) {
+                        image.put_pixel(xx as u32, yy as u32, c);
+                    }
+                }
+            }
+        }
+    }
+}
+
 /// Width in font pixels of `text` drawn at scale 1.
 pub fn text_width(text: &str) -> u32 {
     let n = text.chars().count() as u32;
@@ -101,5 +131,25 @@ mod tests {
         }
         assert_eq!(glyph('a'), glyph('A'));
         assert_eq!(text_width("AB"), 11);
+    }
+
+    /// "1" at scale 2 from (1, 0) in a 12×12 image: its top row has one pixel (0x04, the
+    /// third column) → the 2×2 square at x 5–6, y 0–1; rows 1–5 have 2, 1, 1, 1, 1; its bottom
+    /// row (0x0E) falls at y 12–13, outside, and is clipped: 7 font pixels, 28 image pixels.
+    #[test]
+    fn text_is_drawn_scaled_and_clipped() {
+        let mut img = image::RgbImage::new(12, 12);
+        let ink = image::Rgb([255, 0, 0]);
+        draw(&mut img, 1, 0, "1", 2, ink);
+        let inked: Vec<(u32, u32)> = (0..12)
+            .flat_map(|y| (0..12).map(move |x| (x, y)))
+            .filter(|&(x, y)| *img.get_pixel(x, y) == ink)
+            .collect();
+        assert!(
+            inked.starts_with(&[(5, 0), (6, 0), (5, 1), (6, 1)]),
+            "{inked:?}"
+        );
+        assert!(inked.iter().all(|&(_, y)| y < 12));
+        assert_eq!(inked.len(), 4 * (1 + 2 + 1 + 1 + 1 + 1), "{inked:?}");
     }
 }

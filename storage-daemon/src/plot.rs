@@ -151,19 +151,7 @@ impl Canvas {
     }
 
     fn text(&mut self, x: i64, y: i64, text: &str, c: Rgb<u8>) {
-        for (i, ch) in text.chars().enumerate() {
-            let g = font::glyph(ch);
-            let gx = x + (i as u32 * font::ADVANCE * SCALE) as i64;
-            for (row, bits) in g.iter().enumerate() {
-                for col in 0..font::WIDTH {
-                    if bits & (0x10 >> col) != 0 {
-                        let px = gx + (col * SCALE) as i64;
-                        let py = y + (row as u32 * SCALE) as i64;
-                        self.rect(px, py, px + SCALE as i64 - 1, py + SCALE as i64 - 1, c);
-                    }
-                }
-            }
-        }
+        font::draw(&mut self.image, x, y, text, SCALE, c);
     }
 
     /// Text rotated a quarter turn anticlockwise, reading upwards, its left end at `y`.

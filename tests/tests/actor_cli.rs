@@ -100,6 +100,150 @@ fn random_prints_a_table_by_default() {
     }
 }
 
+/// A run directory with a checkpoint of 40 updates (a fresh seeded network) and a storage
+/// snapshot holding 3 goal states of Card and 2 of Skull.
+fn evaluable_run(dir: &std::path::Path) {
+    use candle_core::Device;
+    use learner::{ModelConfig, Policy, SeededInit, checkpoint, optim::AmsGradConfig};
+    use storage_daemon::{config::DaemonConfig, state::State, storage::Entry};
+    let map = proto::MapName::Studio2N2H;
+    let policy = Policy::new(
+        &ModelConfig::paper(4),
+        SeededInit::var_builder(5, &Device::Cpu),
+    )
+    .unwrap();
+    let trainer = learner::train::Trainer::new(policy, AmsGradConfig::default());
+    let path = proto::run_files::checkpoint_path(dir, 40);
+    std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+    let counters = checkpoint::Counters {
+        updates: 40,
+        episodes: 40,
+        weights_version: 40,
+    };
+    checkpoint::save(
+        &path,
+        &trainer.policy,
+        &trainer.optimizer,
+        &counters,
+        map.as_str(),
+    )
+    .unwrap();
+    let mut state = State::new(DaemonConfig::new(map, "lsa").unwrap());
+    for (i, label) in [0, 0, 2, 0, 2].into_iter().enumerate() {
+        let entry = Entry {
+            label,
+            actor_id: 0,
+            episode_id: i as u64,
+            arrival_update: 0,
+        };
+        let stack = vec![40 * i as u8; proto::STACK_BYTES];
+        state.add_goal(entry, &stack).unwrap();
+    }
+    storage_daemon::snapshot::write(&state, dir).unwrap();
+}
+
+#[test]
+fn eval_scores_a_checkpoint_as_json_and_films_its_episodes() {
+    let scratch = Scratch::new("eval");
+    let dir = scratch.path().join("run");
+    evaluable_run(&dir);
+    let d = dir.to_str().unwrap();
+    let out = run(
+        "actor",
+        &["eval", "--run-dir", d, "--episodes", "40", "--json"],
+    );
+    assert!(out.status.success(), "{}", stderr(&out));
+    let j: Value = serde_json::from_str(stdout(&out).trim()).expect("one JSON object");
+    assert_eq!(j["map"], "studio-2n2h");
+    assert_eq!(
+        (j["updates"].as_u64(), j["episodes"].as_u64()),
+        (Some(40), Some(40))
+    );
+    let targets = j["targets"].as_array().unwrap();
+    let names: Vec<&str> = targets
+        .iter()
+        .map(|t| t["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["Card", "Armor", "Skull", "Bonus"]);
+    let kinds: Vec<&str> = targets
+        .iter()
+        .map(|t| t["difficulty"].as_str().unwrap())
+        .collect();
+    assert_eq!(kinds, ["normal", "normal", "hard", "hard"]);
+    let (mut episodes, mut successes) = (0, 0);
+    for t in targets {
+        let (n, k) = (
+            t["episodes"].as_u64().unwrap(),
+            t["successes"].as_u64().unwrap(),
+        );
+        let rate = t["success_rate"].as_f64().unwrap();
+        let ci = t["ci95"].as_array().unwrap();
+        let (lo, hi) = (ci[0].as_f64().unwrap(), ci[1].as_f64().unwrap());
+        assert!(n == 0 || (rate - k as f64 / n as f64).abs() < 1e-12, "{t}");
+        assert!(lo <= rate && rate <= hi && hi <= 1.0, "{t}");
+        episodes += n;
+        successes += k;
+    }
+    assert_eq!(episodes, 40);
+    let overall = j["overall_success_rate"].as_f64().unwrap();
+    assert!((overall - successes as f64 / 40.0).abs() < 1e-12);
+    // Card and Skull have goal states in the snapshot, Armor and Bonus none.
+    let valued: Vec<bool> = targets
+        .iter()
+        .map(|t| t["goal_state_value"].as_f64().is_some())
+        .collect();
+    assert_eq!(valued, [true, false, true, false]);
+
+    let films = scratch.path().join("films");
+    let out = run(
+        "actor",
+        &[
+            "eval",
+            "--run-dir",
+            d,
+            "--video",
+            films.to_str().unwrap(),
+            "--episodes",
+            "3",
+            "--json",
+        ],
+    );
+    assert!(out.status.success(), "{}", stderr(&out));
+    let listed: Value = serde_json::from_str(stdout(&out).trim()).unwrap();
+    let listed = listed.as_array().unwrap();
+    assert_eq!(listed.len(), 3);
+    assert_eq!(std::fs::read_dir(&films).unwrap().count(), 3);
+    for v in listed {
+        let path = v["path"].as_str().unwrap();
+        assert!(path.ends_with(".gif"), "{v}");
+        let gif = image::open(path).unwrap_or_else(|e| panic!("{path}: {e}"));
+        assert_eq!((gif.width(), gif.height()), (528, 304), "{path}");
+        assert!(v["steps"].as_u64().unwrap() >= 1);
+    }
+
+    // A missing checkpoint and a video of --all are one line each, naming the problem.
+    let out = run(
+        "actor",
+        &[
+            "eval",
+            "--run-dir",
+            d,
+            "--checkpoint",
+            "/no/such.safetensors",
+        ],
+    );
+    assert!(!out.status.success());
+    assert!(
+        stderr(&out).contains("/no/such.safetensors"),
+        "{}",
+        stderr(&out)
+    );
+    assert_eq!(stderr(&out).trim().lines().count(), 1, "{}", stderr(&out));
+    let out = run("actor", &["eval", "--run-dir", d, "--all", "--video", "x"]);
+    assert!(!out.status.success());
+    assert!(stderr(&out).contains("--video"), "{}", stderr(&out));
+}
+
 #[test]
 fn render_writes_the_observation_depth_and_top_down_pngs() {
     let dir = Scratch::new("render");
