@@ -148,6 +148,9 @@ LEARNER_ARGS=(run --run-dir "$RUN_DIR" --prefix "$PREFIX" --map "$MAP" --method 
 mkdir -p "$RUN_DIR"
 rm -f "$RUN_DIR/finished" # written again when this run reaches its budget
 
+# The machine in words, for the results: CPU model, cores, memory.
+MACHINE="$(sed -n 's/^model name[[:space:]]*: //p' /proc/cpuinfo 2>/dev/null | head -n 1 | tr -d '"\\')"
+MACHINE="${MACHINE:-an unknown CPU}, $CORES cores$(awk '/^MemTotal:/ { printf ", %.0f GiB", $2 / 1048576 }' /proc/meminfo 2>/dev/null)"
 write_run_json() {
     local tmp="$RUN_DIR/run.json.tmp.$$"
     cat >"$tmp" <<JSON
@@ -163,7 +166,8 @@ write_run_json() {
   "prefix": "$PREFIX",
   "resumed": $([[ "$RESUME" -eq 1 ]] && echo true || echo false),
   "started": "$(date -u +%Y-%m-%dT%H:%M:%SZ)",
-  "cores": $CORES
+  "cores": $CORES,
+  "machine": "$MACHINE"
 }
 JSON
     mv "$tmp" "$RUN_DIR/run.json"

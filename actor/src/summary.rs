@@ -30,6 +30,51 @@ pub struct RunCurve {
     pub overall: Vec<(f64, f64)>,
     /// (updates, mean greedy success rate over the hard targets); empty on maps without any.
     pub hard: Vec<(f64, f64)>,
+    /// How the run was made.
+    pub info: RunInfo,
+}
+
+/// How a run was made, from its `run.json`, `learner.json` and `learner.csv`.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct RunInfo {
+    /// The update budget.
+    pub updates_budget: Option<u64>,
+    /// The wall-clock limit (`none` for none).
+    pub wall_clock: String,
+    /// Actor processes.
+    pub actors: Option<u64>,
+    /// When it started (UTC).
+    pub started: String,
+    /// The machine, when the run recorded it.
+    pub machine: Option<String>,
+    /// Updates between checkpoints.
+    pub checkpoint_every: Option<u64>,
+    /// Seconds between the learner's first and last rows.
+    pub training_secs: Option<f64>,
+}
+
+impl RunInfo {
+    fn read(dir: &Path, run: &serde_json::Value) -> RunInfo {
+        let learner: serde_json::Value = std::fs::read_to_string(dir.join("learner.json"))
+            .ok()
+            .and_then(|t| serde_json::from_str(&t).ok())
+            .unwrap_or_default();
+        let training_secs = Table::read(&dir.join("learner.csv")).ok().and_then(|t| {
+            let c = t.column("unix_time").ok()?;
+            let first = Table::number(t.rows().first()?, c);
+            let last = Table::number(t.rows().last()?, c);
+            (last >= first).then_some(last - first)
+        });
+        RunInfo {
+            updates_budget: run["updates"].as_u64(),
+            wall_clock: run["wall_clock"].as_str().unwrap_or("none").to_string(),
+            actors: run["actors"].as_u64(),
+            started: run["started"].as_str().unwrap_or("?").to_string(),
+            machine: run["machine"].as_str().map(str::to_string),
+            checkpoint_every: learner["checkpoint_every"].as_u64(),
+            training_secs,
+        }
+    }
 }
 
 /// A curve's value at `x`: linear between its points, `None` before the first or after the
@@ -155,6 +200,7 @@ pub fn read_run(dir: &Path) -> Result<RunCurve> {
     hard_curve.sort_by(|a, b| a.0.total_cmp(&b.0));
     Ok(RunCurve {
         dir: dir.to_path_buf(),
+        info: RunInfo::read(dir, &run),
         map,
         method,
         seed,
@@ -312,6 +358,186 @@ pub fn write_map(
     Ok(md)
 }
 
+/// Updates `method`'s mean curve needs to reach `baseline`'s best rate, and the SEI as the
+/// paper's tables print it, `100 · n_baseline / n_method`; `None`s where undefined.
+pub fn paper_sei(method: &MethodSummary, baseline: &MethodSummary) -> (Option<f64>, Option<f64>) {
+    let points = |m: &MethodSummary| -> Vec<(f64, f64)> {
+        m.curve.iter().map(|&(x, y, _)| (x, y)).collect()
+    };
+    let best = baseline.best.0;
+    if best <= 0.0 {
+        return (None, None);
+    }
+    let n_b = updates_to_reach(&points(baseline), best);
+    let n_m = updates_to_reach(&points(method), best);
+    let sei = match (n_b, n_m) {
+        (Some(b), Some(m)) if m > 0.0 => Some(100.0 * b / m),
+        _ => None,
+    };
+    (n_m, sei)
+}
+
+fn updates_text(n: f64) -> String {
+    if n >= 1e5 {
+        format!("{:.2} M", n / 1e6)
+    } else {
+        format!("{:.1} k", n / 1e3)
+    }
+}
+
+/// The paper's Tables 1–4 in its layout, its numbers beside ours (from `by_map`'s summaries).
+pub fn paper_tables(by_map: &BTreeMap<String, Vec<MethodSummary>>) -> String {
+    let mut md = String::from(
+        "\n## The paper's tables, our numbers beside them\n\n\
+         SR is the greedy success rate of 500 episodes, mean ± std over seeds, at the end of \
+         each run (the paper's at its full budget of about 2 M updates with 20 processes; \
+         ours at the budget given beside it). \"updates\" is what a method's mean curve needs \
+         to reach the table's baseline's best rate. SEI is printed as the paper's tables \
+         print it, 100 · n_baseline / n_method (for example 1.96 M / 0.4 M = 490 %), the \
+         inverse of SPEC §6's n_A / n_B used in the tables above. NGU is not implemented \
+         here.\n",
+    );
+    for table in crate::paper::TABLES {
+        md += &format!("\n### Table {}: {}\n", table.number, table.caption);
+        for block in table.blocks {
+            let ours = by_map.get(block.map).map(Vec::as_slice).unwrap_or(&[]);
+            let find = |m: Option<&str>| m.and_then(|m| ours.iter().find(|s| s.method == m));
+            let base = find(table.baseline);
+            md += &format!("\n{}\n\n", block.map);
+            if table.baseline.is_some() {
+                md += "| algorithm | SR % (paper) | SR % (here) | updates (paper) | updates (here) | SEI % (paper) | SEI % (here) |\n|---|---|---|---|---|---|---|\n";
+            } else {
+                md += "| algorithm | SR % (paper) | SR % (here) |\n|---|---|---|\n";
+            }
+            for r in block.rows {
+                let here = find(r.method);
+                let sr = match (r.method, here) {
+                    (None, _) => "not implemented".to_string(),
+                    (Some(_), None) => "not run".to_string(),
+                    (Some(_), Some(h)) => format!(
+                        "{:.1} ± {:.1} ({} seed{} at {})",
+                        100.0 * h.final_success.0,
+                        100.0 * h.final_success.1,
+                        h.seeds,
+                        if h.seeds == 1 { "" } else { "s" },
+                        updates_text(h.final_updates)
+                    ),
+                };
+                let paper_sr = format!("{:.1} ± {:.1}", r.success.0, r.success.1);
+                if table.baseline.is_none() {
+                    md += &format!("| {} | {paper_sr} | {sr} |\n", r.label);
+                    continue;
+                }
+                let (n, sei) = match (here, base) {
+                    (Some(h), Some(b)) => {
+                        let (n, sei) = paper_sei(h, b);
+                        (
+                            n.map_or("not reached".to_string(), updates_text),
+                            sei.map_or("—".to_string(), |v| format!("{v:.1}")),
+                        )
+                    }
+                    (Some(_), None) => ("no baseline run".to_string(), "—".to_string()),
+                    (None, _) => ("—".to_string(), "—".to_string()),
+                };
+                md += &format!(
+                    "| {} | {paper_sr} | {sr} | {} | {n} | {} | {sei} |\n",
+                    r.label,
+                    r.updates.map_or("-".to_string(), updates_text),
+                    r.sei_percent.map_or("-".to_string(), |v| format!("{v:.2}")),
+                );
+            }
+        }
+    }
+    md
+}
+
+/// This machine in words: the CPU model, its cores and memory (Linux).
+pub fn this_machine() -> String {
+    let cpuinfo = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+    let model = cpuinfo
+        .lines()
+        .find_map(|l| {
+            l.strip_prefix("model name")?
+                .split_once(':')
+                .map(|p| p.1.trim())
+        })
+        .unwrap_or("an unknown CPU")
+        .to_string();
+    let cores = std::thread::available_parallelism().map_or(0, |n| n.get());
+    let memory_gib = std::fs::read_to_string("/proc/meminfo").ok().and_then(|m| {
+        let kib: f64 = m
+            .lines()
+            .find_map(|l| l.strip_prefix("MemTotal:"))?
+            .trim()
+            .trim_end_matches("kB")
+            .trim()
+            .parse()
+            .ok()?;
+        Some(kib / 1_048_576.0)
+    });
+    match memory_gib {
+        Some(g) => format!("{model}, {cores} cores, {g:.0} GiB"),
+        None => format!("{model}, {cores} cores"),
+    }
+}
+
+/// How the runs were made: the machine, each run's budget and what it reached, and the
+/// command that makes each again.
+pub fn provenance(runs: &[&RunCurve], shown: &dyn Fn(&Path) -> String) -> String {
+    let mut md = String::from(
+        "\n## How these numbers were made\n\n\
+         | run | method | seed | budget | reached | training time | actors | started (UTC) | machine |\n\
+         |---|---|---|---|---|---|---|---|---|\n",
+    );
+    for r in runs {
+        let i = &r.info;
+        let budget = format!(
+            "{} updates{}",
+            i.updates_budget.map_or("?".to_string(), |u| u.to_string()),
+            if i.wall_clock == "none" {
+                String::new()
+            } else {
+                format!(" or {}", i.wall_clock)
+            }
+        );
+        md += &format!(
+            "| `{}` | {} | {} | {budget} | {} updates | {} | {} | {} | {} |\n",
+            shown(&r.dir),
+            r.method,
+            r.seed,
+            r.overall.last().map_or(0.0, |p| p.0),
+            i.training_secs
+                .map_or("?".to_string(), |t| format!("{:.0} min", t / 60.0)),
+            i.actors.map_or("?".to_string(), |a| a.to_string()),
+            i.started,
+            i.machine.as_deref().unwrap_or("not recorded"),
+        );
+    }
+    md += "\nEach run again (the evaluator scores every checkpoint as it appears):\n\n```sh\n";
+    for r in runs {
+        let i = &r.info;
+        let mut cmd = format!(
+            "deploy/run.sh --map {} --method {} --seed {}",
+            r.map, r.method, r.seed
+        );
+        if let Some(u) = i.updates_budget {
+            cmd += &format!(" --updates {u}");
+        }
+        if i.wall_clock != "none" {
+            cmd += &format!(" --wall-clock {}", i.wall_clock);
+        }
+        if let Some(a) = i.actors {
+            cmd += &format!(" --actors {a}");
+        }
+        if let Some(c) = i.checkpoint_every {
+            cmd += &format!(" --checkpoint-every {c}");
+        }
+        md += &format!("{cmd}\n");
+    }
+    md += "```\n";
+    md
+}
+
 /// Summarises `runs` (run directories) map by map into `out/<map>/`, and writes the markdown of
 /// all maps to `markdown` if given; returns that markdown.
 pub fn run(
@@ -348,12 +574,18 @@ pub fn run(
             .display()
             .to_string()
     };
-    let mut md =
-        String::from("# Results\n\nGenerated by `actor summary` from the runs' eval.csv files.\n");
+    let command: Vec<String> = std::env::args().skip(1).collect();
+    let mut md = format!(
+        "# Results\n\nGenerated by `actor {}` from the runs' eval.csv files on {}.\n",
+        command.join(" "),
+        this_machine()
+    );
+    let mut by_map = BTreeMap::new();
     for (map, runs) in &maps {
         let summaries = summarise(runs, baseline);
         let dir = out.join(map);
         let table = write_map(map, &summaries, baseline, &dir)?;
+        by_map.insert(map.clone(), summaries);
         md += &format!(
             "\n## {map}\n\n{table}\nRuns: {}\n",
             runs.iter()
@@ -366,6 +598,9 @@ pub fn run(
             md += &format!("![hard targets]({}/hard_targets.png)\n", shown(&dir));
         }
     }
+    md += &paper_tables(&by_map);
+    let all: Vec<&RunCurve> = maps.values().flatten().collect();
+    md += &provenance(&all, &shown);
     if !skipped.is_empty() {
         md += &format!("\nNot summarised (no evaluation): {}\n", skipped.join("; "));
     }
@@ -378,6 +613,67 @@ pub fn run(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn method(name: &str, points: &[(f64, f64)]) -> MethodSummary {
+        let run = RunCurve {
+            dir: PathBuf::from(name),
+            map: "studio-2n2h".into(),
+            method: name.into(),
+            seed: 1,
+            overall: points.to_vec(),
+            hard: Vec::new(),
+            info: RunInfo::default(),
+        };
+        summarise(&[run], name).remove(0)
+    }
+
+    /// The paper's convention on the same made-up curves as below: baseline B's best 0.3 at
+    /// 200, A reaches 0.3 at 125 → SEI 100 · 200 / 125 = 160 %; B against itself 100 %.
+    #[test]
+    fn the_papers_sei_is_the_inverse_ratio_in_percent() {
+        let b = method("gdan", &[(100.0, 0.1), (200.0, 0.3), (300.0, 0.25)]);
+        let a = method("lsa", &[(100.0, 0.2), (150.0, 0.4)]);
+        assert_eq!(paper_sei(&a, &b), (Some(125.0), Some(160.0)));
+        assert_eq!(paper_sei(&b, &b), (Some(200.0), Some(100.0)));
+        let never = method("a3c", &[(100.0, 0.1)]);
+        assert_eq!(paper_sei(&never, &b), (None, None));
+    }
+
+    /// The tables show the paper's rows whatever was run; ours where a method ran, "not run"
+    /// where it did not, and no SEI without the table's baseline.
+    #[test]
+    fn paper_tables_put_our_numbers_beside_the_papers() {
+        let mut by_map = BTreeMap::new();
+        by_map.insert(
+            "studio-2n2h".to_string(),
+            vec![
+                method("gdan", &[(100.0, 0.1), (200.0, 0.3), (300.0, 0.25)]),
+                method("lsa", &[(100.0, 0.2), (150.0, 0.4)]),
+            ],
+        );
+        let md = paper_tables(&by_map);
+        for n in 1..=4 {
+            assert!(md.contains(&format!("### Table {n}:")), "{md}");
+        }
+        // Table 2 (ablation): GDAN's final 25 % from one seed at 300 updates.
+        assert!(
+            md.contains("| A3C + SupCon (GDAN) | 44.0 ± 1.3 | 25.0 ± 0.0 (1 seed at 0.3 k) |"),
+            "{md}"
+        );
+        assert!(
+            md.contains("| + uniform sampling | 49.6 ± 7.1 | not run |"),
+            "{md}"
+        );
+        // Table 3 measures SEI against A3C, which did not run here.
+        assert!(
+            md.contains("| + L-SA | 86.6 ± 1.5 | 40.0 ± 0.0 (1 seed at 0.1 k) | 0.40 M | no baseline run | 490.00 | — |"),
+            "{md}"
+        );
+        assert!(
+            md.contains("| + NGU | 45.0 ± 2.2 | not implemented |"),
+            "{md}"
+        );
+    }
 
     #[test]
     fn curves_are_read_between_their_points_and_not_beyond() {

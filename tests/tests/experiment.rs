@@ -89,6 +89,23 @@ fn the_experiment_runner_writes_every_file_it_promises_and_skips_finished_runs()
         results.contains("](summary/studio-2n2h/comparison.png)"),
         "{results}"
     );
+    // The paper's four tables with ours beside them, and how each run was made.
+    for n in 1..=4 {
+        assert!(results.contains(&format!("### Table {n}:")), "{results}");
+    }
+    assert!(
+        results.contains("| A3C + SupCon (GDAN) | 44.0 ± 1.3 | "),
+        "{results}"
+    );
+    assert!(
+        results.contains("## How these numbers were made"),
+        "{results}"
+    );
+    assert!(
+        results.contains("deploy/run.sh --map studio-2n2h --method lsa --seed 1 --updates 60"),
+        "{results}"
+    );
+    assert!(!results.contains("not recorded"), "{results}");
 
     let second = run();
     let text = String::from_utf8_lossy(&second.stdout);

@@ -151,6 +151,12 @@ fn a_short_run_learns_fills_the_storage_evaluates_and_stops_at_its_budget() {
         (run_json["actors"].as_u64(), run_json["method"].as_str()),
         (Some(3), Some("lsa"))
     );
+    assert!(
+        run_json["machine"]
+            .as_str()
+            .is_some_and(|m| m.contains(" cores")),
+        "{run_json}"
+    );
     assert_eq!(shm_files(&prefix), 0, "shared memory left behind");
 }
 
