@@ -18,7 +18,7 @@
 
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, Result, anyhow};
+use anyhow::{Context, Result, anyhow, bail};
 use candle_core::{Device, Tensor};
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
@@ -137,24 +137,31 @@ fn open_ports(prefix: &str) -> Result<Ports> {
     })
 }
 
-/// Stops the loop on SIGINT / SIGTERM.
-struct Stopped;
+/// Why the acting loop ends before a signal asks it to.
+#[derive(Debug)]
+enum Ended {
+    /// SIGINT / SIGTERM: a clean stop.
+    Stopped,
+    /// A message could not be sent: the process fails, naming it.
+    SendFailed(String),
+}
 
-/// Waits until `service` has a reader, logging once; `Err(Stopped)` on a signal.
+/// Waits until `service` has a reader, logging once; `Err(Ended::Stopped)` on a signal.
 fn wait_for_reader<T: std::fmt::Debug + ZeroCopySend + 'static>(
     node: &Node<ipc::Service>,
     service: &PubFactory<T>,
     publisher: &Pub<T>,
     who: &str,
     progress: &mut Progress,
-) -> Result<(), Stopped> {
+) -> Result<(), Ended> {
     if service.dynamic_config().number_of_subscribers() > 0 {
         return Ok(());
     }
     let started = Instant::now();
     info!("no {who} is listening; waiting for it before sending more");
     while service.dynamic_config().number_of_subscribers() == 0 {
-        node.wait(Duration::from_millis(20)).map_err(|_| Stopped)?;
+        node.wait(Duration::from_millis(20))
+            .map_err(|_| Ended::Stopped)?;
     }
     let _ = publisher.update_connections();
     info!(
@@ -330,10 +337,12 @@ pub fn run(options: ActOptions) -> Result<()> {
             slot.actions[t] = actions[k] as u8;
             slot.steps += 1;
             progress.steps += 1;
-            if let Some(outcome) = result.outcome
-                && finish(&ports, &options, &mut slots[k], outcome, &mut progress).is_err()
-            {
-                return Ok(());
+            if let Some(outcome) = result.outcome {
+                match finish(&ports, &options, &mut slots[k], outcome, &mut progress) {
+                    Ok(()) => {}
+                    Err(Ended::Stopped) => return Ok(()),
+                    Err(Ended::SendFailed(why)) => bail!(why),
+                }
             }
         }
 
@@ -425,20 +434,19 @@ fn act(
     Ok(actions)
 }
 
-/// Sends what an ended episode produced and frees its slot; `Err(Stopped)` on a signal while
-/// waiting for a reader.
+/// Sends what an ended episode produced and frees its slot; `Err(Ended::Stopped)` on a signal
+/// while waiting for a reader, `Err(Ended::SendFailed)` when iceoryx2 refuses a message.
 fn finish(
     ports: &Ports,
     options: &ActOptions,
     slot: &mut Slot,
     outcome: Outcome,
     progress: &mut Progress,
-) -> Result<(), Stopped> {
+) -> Result<(), Ended> {
     let steps = slot.steps;
     let success = outcome == Outcome::Success;
     let send_failed = |what: &str, e: &dyn std::fmt::Debug| {
-        warn!("cannot send the {what}: {e:?}");
-        Stopped
+        Ended::SendFailed(format!("cannot send the {what}: {e:?}"))
     };
     if !slot.random {
         wait_for_reader(
