@@ -434,6 +434,33 @@ fn act(
     Ok(actions)
 }
 
+/// Waits for a reader of `service`, loans a `T` from `publisher`, has `fill` write it and sends
+/// it; returns the seconds spent loaning and sending (a full queue blocks). `who` names the
+/// reader and the message for the logs and errors.
+///
+/// # Safety
+/// `fill` must write every field of the `T` it is given, through raw pointers, before it
+/// returns: the sample is then taken as initialised.
+unsafe fn send_filled<T: std::fmt::Debug + ZeroCopySend + 'static>(
+    node: &Node<ipc::Service>,
+    service: &PubFactory<T>,
+    publisher: &Pub<T>,
+    (who, what): (&str, &str),
+    progress: &mut Progress,
+    fill: impl FnOnce(*mut T),
+) -> Result<f64, Ended> {
+    let failed =
+        |e: &dyn std::fmt::Debug| Ended::SendFailed(format!("cannot send the {what}: {e:?}"));
+    wait_for_reader(node, service, publisher, who, progress)?;
+    let started = Instant::now();
+    let mut sample = publisher.loan_uninit().map_err(|e| failed(&e))?;
+    fill(sample.payload_mut().as_mut_ptr());
+    // SAFETY: the caller's `fill` wrote every field.
+    let sample = unsafe { sample.assume_init() };
+    sample.send().map_err(|e| failed(&e))?;
+    Ok(started.elapsed().as_secs_f64())
+}
+
 /// Sends what an ended episode produced and frees its slot; `Err(Ended::Stopped)` on a signal
 /// while waiting for a reader, `Err(Ended::SendFailed)` when iceoryx2 refuses a message.
 fn finish(
@@ -445,83 +472,65 @@ fn finish(
 ) -> Result<(), Ended> {
     let steps = slot.steps;
     let success = outcome == Outcome::Success;
-    let send_failed = |what: &str, e: &dyn std::fmt::Debug| {
-        Ended::SendFailed(format!("cannot send the {what}: {e:?}"))
-    };
     if !slot.random {
-        wait_for_reader(
-            &ports.node,
-            &ports.rollout_service,
-            &ports.rollouts,
-            "learner",
-            progress,
-        )?;
-        let started = Instant::now();
-        let sample = ports
-            .rollouts
-            .loan_uninit()
-            .map_err(|e| send_failed("rollout", &e))?;
-        let mut sample = sample;
-        let out = sample.payload_mut().as_mut_ptr();
-        // SAFETY: `out` points to one loaned `Rollout`; every field is written through raw
-        // pointers before `assume_init`, the observations in full (the used steps from the
-        // episode, zeros after them).
-        let sample = unsafe {
-            use std::ptr::{addr_of_mut, copy_nonoverlapping, write_bytes};
-            addr_of_mut!((*out).version).write(PROTOCOL_VERSION);
-            addr_of_mut!((*out).actor_id).write(options.actor_id);
-            addr_of_mut!((*out).episode_id).write(slot.episode_id);
-            addr_of_mut!((*out).behaviour_version).write(slot.behaviour_version);
-            addr_of_mut!((*out).instruction).write(slot.instruction);
-            addr_of_mut!((*out).steps).write(steps as u32);
-            addr_of_mut!((*out).rewards).write(slot.rewards);
-            addr_of_mut!((*out).actions).write(slot.actions);
-            addr_of_mut!((*out).outcome).write(outcome as u8);
-            addr_of_mut!((*out).reserved).write(0);
-            let obs = addr_of_mut!((*out).observations) as *mut u8;
-            let used = steps * STACK_BYTES;
-            copy_nonoverlapping(slot.stacks.as_ptr(), obs, used);
-            write_bytes(obs.add(used), 0, MAX_EPISODE_STEPS * STACK_BYTES - used);
-            sample.assume_init()
+        let (instruction, used) = (slot.instruction, steps * STACK_BYTES);
+        // SAFETY: every field of the `Rollout` is written, the observations in full (the used
+        // steps from the episode, zeros after them).
+        let blocked = unsafe {
+            send_filled(
+                &ports.node,
+                &ports.rollout_service,
+                &ports.rollouts,
+                ("learner", "rollout"),
+                progress,
+                |out| {
+                    use std::ptr::{addr_of_mut, copy_nonoverlapping, write_bytes};
+                    addr_of_mut!((*out).version).write(PROTOCOL_VERSION);
+                    addr_of_mut!((*out).actor_id).write(options.actor_id);
+                    addr_of_mut!((*out).episode_id).write(slot.episode_id);
+                    addr_of_mut!((*out).behaviour_version).write(slot.behaviour_version);
+                    addr_of_mut!((*out).instruction).write(instruction);
+                    addr_of_mut!((*out).steps).write(steps as u32);
+                    addr_of_mut!((*out).rewards).write(slot.rewards);
+                    addr_of_mut!((*out).actions).write(slot.actions);
+                    addr_of_mut!((*out).outcome).write(outcome as u8);
+                    addr_of_mut!((*out).reserved).write(0);
+                    let obs = addr_of_mut!((*out).observations) as *mut u8;
+                    copy_nonoverlapping(slot.stacks.as_ptr(), obs, used);
+                    write_bytes(obs.add(used), 0, MAX_EPISODE_STEPS * STACK_BYTES - used);
+                },
+            )?
         };
-        sample.send().map_err(|e| send_failed("rollout", &e))?;
         // A full queue (the learner behind) blocks in `send`: count it as waiting.
-        progress.blocked_s += started.elapsed().as_secs_f64();
+        progress.blocked_s += blocked;
         progress.policy_episodes += 1;
         progress.successes += u64::from(success);
     }
     if success {
-        wait_for_reader(
-            &ports.node,
-            &ports.goal_service,
-            &ports.goals,
-            "storage daemon",
-            progress,
-        )?;
-        let sample = ports
-            .goals
-            .loan_uninit()
-            .map_err(|e| send_failed("goal state", &e))?;
-        let mut sample = sample;
-        let out = sample.payload_mut().as_mut_ptr();
-        // SAFETY: as above: every field of the loaned `GoalState` is written before
-        // `assume_init`.
-        let sample = unsafe {
-            use std::ptr::{addr_of_mut, copy_nonoverlapping};
-            addr_of_mut!((*out).version).write(PROTOCOL_VERSION);
-            addr_of_mut!((*out).actor_id).write(options.actor_id);
-            addr_of_mut!((*out).episode_id).write(slot.episode_id);
-            addr_of_mut!((*out).label).write(slot.instruction);
-            addr_of_mut!((*out).reserved).write(0);
-            let last = (steps - 1) * STACK_BYTES;
-            copy_nonoverlapping(
-                slot.stacks[last..].as_ptr(),
-                addr_of_mut!((*out).observation) as *mut u8,
-                STACK_BYTES,
-            );
-            sample.assume_init()
-        };
-        sample.send().map_err(|e| send_failed("goal state", &e))?;
+        let last = (steps - 1) * STACK_BYTES;
+        // SAFETY: every field of the `GoalState` is written.
+        unsafe {
+            send_filled(
+                &ports.node,
+                &ports.goal_service,
+                &ports.goals,
+                ("storage daemon", "goal state"),
+                progress,
+                |out| {
+                    use std::ptr::{addr_of_mut, copy_nonoverlapping};
+                    addr_of_mut!((*out).version).write(PROTOCOL_VERSION);
+                    addr_of_mut!((*out).actor_id).write(options.actor_id);
+                    addr_of_mut!((*out).episode_id).write(slot.episode_id);
+                    addr_of_mut!((*out).label).write(slot.instruction);
+                    addr_of_mut!((*out).reserved).write(0);
+                    copy_nonoverlapping(
+                        slot.stacks[last..].as_ptr(),
+                        addr_of_mut!((*out).observation) as *mut u8,
+                        STACK_BYTES,
+                    );
+                },
+            )?;
+        }
     }
     wait_for_reader(
         &ports.node,
@@ -544,7 +553,7 @@ fn finish(
             reserved: [0; 3],
             episode_return,
         })
-        .map_err(|e| send_failed("episode result", &e))?;
+        .map_err(|e| Ended::SendFailed(format!("cannot send the episode result: {e:?}")))?;
     progress.episodes += 1;
     slot.episode_id += options.envs as u64;
     slot.active = false;
