@@ -59,6 +59,17 @@ pub fn run(name: &str, args: &[&str]) -> Output {
         .expect("start the binary")
 }
 
+/// Asserts that `out` failed with exit status `code` and one line on stderr containing
+/// `expect`; `what` names the case in the failure message.
+pub fn assert_one_line_error(out: &Output, code: i32, expect: &str, what: &str) {
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(code), "{what}: {err}");
+    assert!(
+        err.contains(expect) && err.trim().lines().count() == 1,
+        "{what}: expected one line containing `{expect}`, got: {err}"
+    );
+}
+
 /// A process started by a test, its stdout and stderr going to `log`; stopped and reaped when
 /// dropped, so a failing test leaves no process behind.
 pub struct Process {

@@ -1,7 +1,7 @@
 //! The `actor` binary as a user meets it: its commands, their output, and its errors.
 
 use serde_json::Value;
-use tests::{Scratch, run};
+use tests::{Scratch, assert_one_line_error, run};
 
 fn stdout(out: &std::process::Output) -> String {
     String::from_utf8_lossy(&out.stdout).into_owned()
@@ -232,16 +232,9 @@ fn eval_scores_a_checkpoint_as_json_and_films_its_episodes() {
             "/no/such.safetensors",
         ],
     );
-    assert!(!out.status.success());
-    assert!(
-        stderr(&out).contains("/no/such.safetensors"),
-        "{}",
-        stderr(&out)
-    );
-    assert_eq!(stderr(&out).trim().lines().count(), 1, "{}", stderr(&out));
+    assert_one_line_error(&out, 1, "no checkpoint /no/such.safetensors", "missing");
     let out = run("actor", &["eval", "--run-dir", d, "--all", "--video", "x"]);
-    assert!(!out.status.success());
-    assert!(stderr(&out).contains("--video"), "{}", stderr(&out));
+    assert_one_line_error(&out, 2, "--video", "--all with --video");
 }
 
 #[test]
@@ -310,10 +303,7 @@ fn bad_arguments_give_a_one_line_error_naming_the_problem() {
         (vec!["fly"], "fly"),
     ] {
         let out = run("actor", &args);
-        let err = stderr(&out);
-        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
-        assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: {err}");
-        assert!(err.contains(needle), "{args:?}: {err}");
+        assert_one_line_error(&out, 2, needle, &format!("{args:?}"));
         assert!(out.stdout.is_empty());
     }
 }

@@ -11,7 +11,7 @@ use proto::rollout::Rollout;
 use proto::run_files::{checkpoint_path, list_checkpoints};
 use proto::weights::WeightsHeader;
 use proto::{PROTOCOL_VERSION, STACK_BYTES, ServiceNames, run_config};
-use tests::{Process, Scratch, run, unique_prefix, wait_for};
+use tests::{Process, Scratch, assert_one_line_error, run, unique_prefix, wait_for};
 
 const LONG: Duration = Duration::from_secs(60);
 
@@ -242,13 +242,7 @@ fn bad_options_and_a_missing_checkpoint_are_one_line() {
     ] {
         let mut all = vec!["run", "--run-dir", dir_s, "--prefix", "bad"];
         all.extend(args.iter().copied());
-        let out = run("learner", &all);
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(out.status.code(), Some(code), "{args:?}: {err}");
-        assert!(
-            err.contains(expect) && err.trim().lines().count() == 1,
-            "{args:?}: {err}"
-        );
+        assert_one_line_error(&run("learner", &all), code, expect, &format!("{args:?}"));
     }
     // A truncated checkpoint is named.
     std::fs::create_dir_all(dir.join("checkpoints")).unwrap();

@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::time::Duration;
 
-use tests::{Process, Scratch, binary, unique_prefix, wait_for};
+use tests::{Process, Scratch, assert_one_line_error, binary, unique_prefix, wait_for};
 
 const LONG: Duration = Duration::from_secs(300);
 
@@ -180,13 +180,7 @@ fn a_bad_flag_is_one_line_and_starts_nothing() {
         (&["--bogus"][..], "unknown option `--bogus`"),
     ] {
         let args: Vec<&str> = base.iter().chain(extra).copied().collect();
-        let out = run_script(&args);
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(out.status.code(), Some(2), "{extra:?}: {err}");
-        assert!(
-            err.contains(expect) && err.trim().lines().count() == 1,
-            "{extra:?}: {err}"
-        );
+        assert_one_line_error(&run_script(&args), 2, expect, &format!("{extra:?}"));
         assert!(!dir.exists(), "{extra:?} created the run directory");
     }
 }

@@ -10,7 +10,7 @@ use proto::goal::GoalState;
 use proto::querying::QueryingDistribution;
 use proto::{PROTOCOL_VERSION, STACK_BYTES, ServiceNames, run_config};
 use storage_daemon::client::DaemonClient;
-use tests::{Process, Scratch, run, unique_prefix, wait_for};
+use tests::{Process, Scratch, assert_one_line_error, run, unique_prefix, wait_for};
 
 const LONG: Duration = Duration::from_secs(30);
 
@@ -300,12 +300,7 @@ fn bad_configuration_is_one_line_and_starts_nothing() {
     ] {
         let args: Vec<&str> = base.iter().chain(extra).copied().collect();
         let out = run("storage-daemon", &args);
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(out.status.code(), Some(2), "{extra:?}: {err}");
-        assert!(
-            err.contains(expect) && err.trim().lines().count() == 1,
-            "{extra:?}: {err}"
-        );
+        assert_one_line_error(&out, 2, expect, &format!("{extra:?}"));
         assert!(!dir.exists(), "{extra:?} created the run directory");
     }
     let out = run("storage-daemon", &["inspect", dir_s]);
