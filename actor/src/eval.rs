@@ -361,11 +361,56 @@ impl Evaluation {
     }
 }
 
-/// Appends `evaluation` to the run's `eval.csv` (creating it with its header).
+/// Rewrites an `eval.csv` written with fewer columns (by an older version, before the
+/// goal-state values) under `header`, leaving the cells it lacks empty; the file is replaced
+/// atomically. A file with a column `header` does not have is refused: it is not ours.
+fn upgrade_columns(path: &Path, header: &str) -> Result<()> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let mut lines = text.lines();
+    let old: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+    if old.join(",") == header {
+        return Ok(());
+    }
+    let new: Vec<&str> = header.split(',').collect();
+    if let Some(foreign) = old.iter().find(|c| !new.contains(c)) {
+        bail!(
+            "{} has a column `{foreign}` that evaluations of this map do not write; move it \
+             aside to start a new one",
+            path.display()
+        );
+    }
+    let mut out = format!("{header}\n");
+    for line in lines.filter(|l| !l.is_empty()) {
+        let cells: Vec<&str> = line.split(',').collect();
+        let row: Vec<&str> = new
+            .iter()
+            .map(|c| {
+                old.iter()
+                    .position(|o| o == c)
+                    .and_then(|i| cells.get(i).copied())
+                    .unwrap_or("")
+            })
+            .collect();
+        out += &(row.join(",") + "\n");
+    }
+    let temporary = path.with_extension("csv.upgrade");
+    std::fs::write(&temporary, out)
+        .and_then(|()| std::fs::rename(&temporary, path))
+        .with_context(|| format!("cannot rewrite {}", path.display()))?;
+    tracing::info!("{}: added the columns of this version", path.display());
+    Ok(())
+}
+
+/// Appends `evaluation` to the run's `eval.csv`, creating it with its header, or first giving
+/// an older file the columns it lacks.
 pub fn record(run_dir: &Path, map: MapName, evaluation: &Evaluation) -> Result<()> {
     use std::io::Write;
     let path = run_dir.join("eval.csv");
     let fresh = !path.exists();
+    if !fresh {
+        upgrade_columns(&path, &Evaluation::csv_header(map))?;
+    }
     let mut file = std::fs::OpenOptions::new()
         .create(true)
         .append(true)
@@ -547,6 +592,45 @@ mod tests {
         );
         assert!((values[2].unwrap() - alone(stack(20), 2)).abs() < 1e-5);
         assert_eq!((values[1], values[3]), (None, None));
+        std::fs::remove_dir_all(dir).unwrap();
+    }
+
+    /// An eval.csv of the version before the goal-state values (9 columns) gains the four
+    /// value columns, empty in its rows, before a new row is appended; one with a column this
+    /// version does not write is refused and left as it is.
+    #[test]
+    fn an_older_eval_csv_gains_the_value_columns() {
+        let dir = std::env::temp_dir().join(format!("lsa-upgrade-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("eval.csv");
+        std::fs::write(
+            &path,
+            "updates,episodes,success_rate,ci_low,ci_high,sr_Card,sr_Armor,sr_Skull,sr_Bonus\n\
+             2500,500,0.0100,0.0040,0.0230,0.0400,0.0000,0.0000,0.0000\n",
+        )
+        .unwrap();
+        let map = MapName::Studio2N2H;
+        let values = [Some(0.25), None, None, None];
+        let e = score(map, Path::new("c"), 5000, &[(0, true)], &values);
+        record(&dir, map, &e).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines[0], Evaluation::csv_header(map));
+        assert_eq!(
+            lines[1],
+            "2500,500,0.0100,0.0040,0.0230,0.0400,0.0000,0.0000,0.0000,,,,"
+        );
+        assert!(lines[2].starts_with("5000,1,1.0000,") && lines[2].ends_with(",0.25000,,,"));
+        assert_eq!(recorded_updates(&dir).unwrap(), [2500, 5000]);
+
+        std::fs::write(&path, "updates,episodes,mood\n1,1,good\n").unwrap();
+        let err = record(&dir, map, &e).unwrap_err().to_string();
+        assert!(err.contains("a column `mood`"), "{err}");
+        assert_eq!(
+            std::fs::read_to_string(&path).unwrap(),
+            "updates,episodes,mood\n1,1,good\n"
+        );
         std::fs::remove_dir_all(dir).unwrap();
     }
 
