@@ -30,6 +30,8 @@ pub struct RunCurve {
     pub overall: Vec<(f64, f64)>,
     /// (updates, mean greedy success rate over the hard targets); empty on maps without any.
     pub hard: Vec<(f64, f64)>,
+    /// (target name, its (updates, greedy success rate) curve), in instruction order.
+    pub targets: Vec<(String, Vec<(f64, f64)>)>,
     /// How the run was made.
     pub info: RunInfo,
 }
@@ -186,11 +188,24 @@ pub fn read_run(dir: &Path) -> Result<RunCurve> {
         .filter(|t| t.difficulty == proto::Difficulty::Hard)
         .map(|t| table.column(&format!("sr_{}", t.class.name())))
         .collect::<Result<_>>()?;
+    let columns: Vec<usize> = map_name
+        .targets()
+        .iter()
+        .map(|t| table.column(&format!("sr_{}", t.class.name())))
+        .collect::<Result<_>>()?;
+    let mut targets: Vec<(String, Vec<(f64, f64)>)> = map_name
+        .targets()
+        .iter()
+        .map(|t| (t.class.name().to_string(), Vec::new()))
+        .collect();
     let mut overall = Vec::new();
     let mut hard_curve = Vec::new();
     for row in table.rows() {
         let x = Table::number(row, u);
         overall.push((x, Table::number(row, sr)));
+        for ((_, curve), &column) in targets.iter_mut().zip(&columns) {
+            curve.push((x, Table::number(row, column)));
+        }
         if !hard.is_empty() {
             let h = hard.iter().map(|&c| Table::number(row, c)).sum::<f64>() / hard.len() as f64;
             hard_curve.push((x, h));
@@ -198,6 +213,9 @@ pub fn read_run(dir: &Path) -> Result<RunCurve> {
     }
     overall.sort_by(|a, b| a.0.total_cmp(&b.0));
     hard_curve.sort_by(|a, b| a.0.total_cmp(&b.0));
+    for (_, curve) in &mut targets {
+        curve.sort_by(|a, b| a.0.total_cmp(&b.0));
+    }
     Ok(RunCurve {
         dir: dir.to_path_buf(),
         info: RunInfo::read(dir, &run),
@@ -206,6 +224,7 @@ pub fn read_run(dir: &Path) -> Result<RunCurve> {
         seed,
         overall,
         hard: hard_curve,
+        targets,
     })
 }
 
@@ -230,6 +249,19 @@ pub struct MethodSummary {
     pub curve: Vec<(f64, f64, f64)>,
     /// The same for the hard targets.
     pub hard_curve: Vec<(f64, f64, f64)>,
+    /// Per target, in instruction order.
+    pub targets: Vec<TargetSummary>,
+}
+
+/// One target of one method, over its seeds.
+#[derive(Debug, Clone, Serialize)]
+pub struct TargetSummary {
+    /// The target's class name.
+    pub name: String,
+    /// Final success: mean and std over the seeds' last evaluations.
+    pub final_success: (f64, f64),
+    /// The mean ± std curve: (updates, mean, std).
+    pub curve: Vec<(f64, f64, f64)>,
 }
 
 /// Summarises the runs of one map; `baseline` names the method SEI is measured against.
@@ -286,6 +318,24 @@ pub fn summarise(runs: &[RunCurve], baseline: &str) -> Vec<MethodSummary> {
                 } else {
                     mean_std_curve(&hard)
                 },
+                targets: rs[0]
+                    .targets
+                    .iter()
+                    .enumerate()
+                    .map(|(x, (name, _))| {
+                        let curves: Vec<&[(f64, f64)]> =
+                            rs.iter().map(|r| r.targets[x].1.as_slice()).collect();
+                        let finals: Vec<f64> = curves
+                            .iter()
+                            .filter_map(|c| c.last().map(|p| p.1))
+                            .collect();
+                        TargetSummary {
+                            name: name.clone(),
+                            final_success: mean_std(&finals),
+                            curve: mean_std_curve(&curves),
+                        }
+                    })
+                    .collect(),
             }
         })
         .collect()
@@ -355,7 +405,38 @@ pub fn write_map(
             s.sei.map_or("undefined".to_string(), |v| format!("{v:.2}")),
         );
     }
+    let names: Vec<&str> = summaries
+        .first()
+        .map(|s| s.targets.iter().map(|t| t.name.as_str()).collect())
+        .unwrap_or_default();
+    md += &format!(
+        "\nFinal greedy success per target:\n\n| method | {} |\n|---|{}\n",
+        names.join(" | "),
+        "---|".repeat(names.len())
+    );
+    for s in summaries {
+        let cells: Vec<String> = s.targets.iter().map(|t| pct(t.final_success)).collect();
+        md += &format!("| {} | {} |\n", s.method, cells.join(" | "));
+    }
+    for (x, name) in names.iter().enumerate() {
+        Chart {
+            title: format!("{map}: {name}, greedy success rate"),
+            x_label: "learner updates".into(),
+            y_label: "success rate".into(),
+            series: summaries
+                .iter()
+                .map(|s| band(&s.method, &s.targets[x].curve))
+                .collect(),
+            y_range: Some((0.0, 1.0)),
+        }
+        .save(&out.join(target_figure(name)))?;
+    }
     Ok(md)
+}
+
+/// The file name of a target's comparison figure.
+fn target_figure(name: &str) -> String {
+    format!("target_{}.png", name.to_lowercase())
 }
 
 /// Updates `method`'s mean curve needs to reach `baseline`'s best rate, and the SEI as the
@@ -597,6 +678,9 @@ pub fn run(
         if dir.join("hard_targets.png").exists() {
             md += &format!("![hard targets]({}/hard_targets.png)\n", shown(&dir));
         }
+        for (name, _) in &runs[0].targets {
+            md += &format!("![{name}]({}/{})\n", shown(&dir), target_figure(name));
+        }
     }
     md += &paper_tables(&by_map);
     let all: Vec<&RunCurve> = maps.values().flatten().collect();
@@ -622,9 +706,41 @@ mod tests {
             seed: 1,
             overall: points.to_vec(),
             hard: Vec::new(),
+            targets: Vec::new(),
             info: RunInfo::default(),
         };
         summarise(&[run], name).remove(0)
+    }
+
+    /// Two seeds of one method whose Card curves end at 0.2 (at 200) and 0.4 (at 300): Card's
+    /// final is 0.3 ± 0.141421 (as in the_mean_curve_interpolates_each_seed), and its mean
+    /// curve at 100 is the mean of 0.1 and 0.0.
+    #[test]
+    fn each_target_is_summarised_over_the_seeds() {
+        let run = |seed, card: &[(f64, f64)]| RunCurve {
+            dir: PathBuf::from(format!("s{seed}")),
+            map: "studio-2n2h".into(),
+            method: "lsa".into(),
+            seed,
+            overall: card.to_vec(),
+            hard: Vec::new(),
+            targets: vec![("Card".into(), card.to_vec())],
+            info: RunInfo::default(),
+        };
+        let runs = [
+            run(1, &[(100.0, 0.1), (200.0, 0.2)]),
+            run(2, &[(100.0, 0.0), (300.0, 0.4)]),
+        ];
+        let s = summarise(&runs, "lsa").remove(0);
+        let TargetSummary {
+            name,
+            final_success: (mean, std),
+            curve,
+        } = &s.targets[0];
+        assert_eq!(name, "Card");
+        assert!((mean - 0.3).abs() < 1e-12 && (std - 0.141_421).abs() < 1e-6);
+        let (x, m, sd) = curve[0];
+        assert!(x == 100.0 && (m - 0.05).abs() < 1e-12 && (sd - 0.070_710_678).abs() < 1e-9);
     }
 
     /// The paper's convention on the same made-up curves as below: baseline B's best 0.3 at

@@ -70,7 +70,13 @@ fn the_experiment_runner_writes_every_file_it_promises_and_skips_finished_runs()
         }
     }
     let summary = out.join("summary/studio-2n2h");
-    for f in ["summary.json", "comparison.png", "hard_targets.png"] {
+    for f in [
+        "summary.json",
+        "comparison.png",
+        "hard_targets.png",
+        "target_card.png",
+        "target_bonus.png",
+    ] {
         assert!(summary.join(f).exists(), "no summary {f}");
     }
     let json: serde_json::Value =
@@ -99,6 +105,10 @@ fn the_experiment_runner_writes_every_file_it_promises_and_skips_finished_runs()
     );
     assert!(
         results.contains("## How these numbers were made"),
+        "{results}"
+    );
+    assert!(
+        results.contains("| method | Card | Armor | Skull | Bonus |"),
         "{results}"
     );
     assert!(
