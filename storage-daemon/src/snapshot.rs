@@ -289,7 +289,6 @@ pub fn exists(dir: &Path) -> bool {
 struct Front {
     map: String,
     capacity: u64,
-    window: u64,
     targets: usize,
     inserted: u64,
     learner_updates: u64,
@@ -309,22 +308,68 @@ fn corrupt(path: &Path, why: String) -> SnapshotError {
     }
 }
 
-/// Opens `path` for reading through a checksumming reader.
-fn open(path: &Path) -> Result<Reading<'_, BufReader<File>>, SnapshotError> {
-    let file = File::open(path).map_err(|source| SnapshotError::Io {
+/// Opens `path` for reading through a checksumming reader; returns it and the file's length.
+fn open(path: &Path) -> Result<(Reading<'_, BufReader<File>>, u64), SnapshotError> {
+    let io = |source| SnapshotError::Io {
         path: path.to_path_buf(),
         source,
-    })?;
-    Ok(Reading {
-        inner: BufReader::with_capacity(1 << 20, file),
-        sum: Checksum::new(),
-        path,
-    })
+    };
+    let file = File::open(path).map_err(io)?;
+    let length = file.metadata().map_err(io)?.len();
+    Ok((
+        Reading {
+            inner: BufReader::with_capacity(1 << 20, file),
+            sum: Checksum::new(),
+            path,
+        },
+        length,
+    ))
 }
 
-/// Reads the front of a snapshot: magic, format, header, per-target totals and windows, and
-/// the entries.
-fn read_front<R: Read>(r: &mut Reading<'_, R>) -> Result<Front, SnapshotError> {
+/// Refuses a snapshot of another map, capacity, window or target count than `config`'s.
+fn check_matches(
+    path: &Path,
+    config: &DaemonConfig,
+    (map, capacity, window, targets): (&str, u64, u64, usize),
+) -> Result<(), SnapshotError> {
+    let mismatch = |what, found: String, expected: String| SnapshotError::Mismatch {
+        path: path.to_path_buf(),
+        what,
+        found,
+        expected,
+    };
+    if map != config.map.as_str() {
+        return Err(mismatch("map", map.to_string(), config.map.to_string()));
+    }
+    if capacity != config.capacity as u64 {
+        return Err(mismatch(
+            "capacity",
+            capacity.to_string(),
+            config.capacity.to_string(),
+        ));
+    }
+    if window != config.window as u64 {
+        return Err(mismatch(
+            "success window",
+            window.to_string(),
+            config.window.to_string(),
+        ));
+    }
+    if targets != config.targets() {
+        return Err(corrupt(path, format!("{targets} targets for {map}")));
+    }
+    Ok(())
+}
+
+/// Reads the front of a snapshot of `file_len` bytes: magic, format, header, per-target totals
+/// and windows, and the entries; with `expect`, a header of other settings is refused before
+/// anything else is read. Every count is checked against the file's length before it sizes an
+/// allocation, so a corrupt count is an error, not an attempt to allocate gigabytes.
+fn read_front<R: Read>(
+    r: &mut Reading<'_, R>,
+    file_len: u64,
+    expect: Option<&DaemonConfig>,
+) -> Result<Front, SnapshotError> {
     let path = r.path.to_path_buf();
     let mut magic = [0u8; 8];
     r.fill(&mut magic, "magic bytes")?;
@@ -351,6 +396,9 @@ fn read_front<R: Read>(r: &mut Reading<'_, R>) -> Result<Front, SnapshotError> {
     if n > 64 {
         return Err(corrupt(&path, format!("{n} targets")));
     }
+    if let Some(config) = expect {
+        check_matches(&path, config, (&map, capacity, window, n))?;
+    }
     let inserted = r.u64("header")?;
     let learner_updates = r.u64("header")?;
     let decided_at = r.u64("header")?;
@@ -373,7 +421,7 @@ fn read_front<R: Read>(r: &mut Reading<'_, R>) -> Result<Front, SnapshotError> {
         queried[x] = r.u64("per-target totals")?;
         previous_rates[x] = f64::from_bits(r.u64("per-target totals")?);
         let len = r.u32("success windows")? as usize;
-        if len as u64 > window {
+        if len as u64 > window || len as u64 > file_len {
             return Err(corrupt(&path, format!("a window of {len} episodes")));
         }
         let mut history = vec![0u8; len];
@@ -382,6 +430,12 @@ fn read_front<R: Read>(r: &mut Reading<'_, R>) -> Result<Front, SnapshotError> {
     }
 
     let held = r.u64("entries")? as usize;
+    if (held as u64).saturating_mul(24 + STACK_BYTES as u64) > file_len {
+        return Err(SnapshotError::Truncated {
+            path,
+            part: "entries",
+        });
+    }
     if held as u64 > capacity || ((held as u64) < capacity && inserted != held as u64) {
         return Err(corrupt(
             &path,
@@ -406,7 +460,6 @@ fn read_front<R: Read>(r: &mut Reading<'_, R>) -> Result<Front, SnapshotError> {
     Ok(Front {
         map,
         capacity,
-        window,
         targets: n,
         inserted,
         learner_updates,
@@ -424,37 +477,8 @@ fn read_front<R: Read>(r: &mut Reading<'_, R>) -> Result<Front, SnapshotError> {
 /// capacity or window is refused.
 pub fn read(dir: &Path, config: &DaemonConfig) -> Result<State, SnapshotError> {
     let path = dir.join(FILE_NAME);
-    let mut r = open(&path)?;
-    let front = read_front(&mut r)?;
-    let mismatch = |what, found: String, expected: String| SnapshotError::Mismatch {
-        path: path.clone(),
-        what,
-        found,
-        expected,
-    };
-    if front.map != config.map.as_str() {
-        return Err(mismatch("map", front.map, config.map.to_string()));
-    }
-    if front.capacity != config.capacity as u64 {
-        return Err(mismatch(
-            "capacity",
-            front.capacity.to_string(),
-            config.capacity.to_string(),
-        ));
-    }
-    if front.window != config.window as u64 {
-        return Err(mismatch(
-            "success window",
-            front.window.to_string(),
-            config.window.to_string(),
-        ));
-    }
-    if front.targets != config.targets() {
-        return Err(corrupt(
-            &path,
-            format!("{} targets for {}", front.targets, front.map),
-        ));
-    }
+    let (mut r, file_len) = open(&path)?;
+    let front = read_front(&mut r, file_len, Some(config))?;
     let mut windows = SuccessWindows::new(front.targets, config.window);
     for (x, history) in front.histories.iter().enumerate() {
         for &outcome in history {
@@ -525,8 +549,8 @@ pub fn newest_goal_states(
 ) -> Result<NewestGoalStates, SnapshotError> {
     use std::io::{Seek, SeekFrom};
     let path = dir.join(FILE_NAME);
-    let mut r = open(&path)?;
-    let front = read_front(&mut r)?;
+    let (mut r, file_len) = open(&path)?;
+    let front = read_front(&mut r, file_len, None)?;
     let stacks_at = r.sum.length;
     let mut file = r.inner.into_inner();
     let io = |source| SnapshotError::Io {
@@ -675,6 +699,20 @@ mod tests {
         let mut longer = good.clone();
         longer.push(0);
         check(&longer, &config(), "bytes after the checksum");
+        // The entry count sits before 8 entries of 24 bytes, 8 stacks and the checksum; a
+        // corrupt count far beyond the file is refused before anything is allocated for it.
+        let mut huge = good.clone();
+        let at = good.len() - 8 - 8 * STACK_BYTES - 8 * 24 - 8;
+        assert_eq!(u64::from_le_bytes(good[at..at + 8].try_into().unwrap()), 8);
+        huge[at..at + 8].copy_from_slice(&(1u64 << 40).to_le_bytes());
+        let mut roomy = config();
+        roomy.capacity = 1 << 41;
+        huge[12 + 4 + 11..12 + 4 + 11 + 8].copy_from_slice(&(1u64 << 41).to_le_bytes());
+        check(
+            &huge,
+            &roomy,
+            "truncated (the file ends before its entries)",
+        );
         let mut other = config();
         other.capacity = 16;
         check(&good, &other, "capacity 8, this run has 16");
