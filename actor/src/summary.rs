@@ -53,6 +53,9 @@ pub struct RunInfo {
     pub checkpoint_every: Option<u64>,
     /// Seconds between the learner's first and last rows.
     pub training_secs: Option<f64>,
+    /// Whether the last part was a `--resume`: `run.json` then holds that part's budget and
+    /// start.
+    pub resumed: bool,
 }
 
 impl RunInfo {
@@ -75,6 +78,7 @@ impl RunInfo {
             machine: run["machine"].as_str().map(str::to_string),
             checkpoint_every: learner["checkpoint_every"].as_u64(),
             training_secs,
+            resumed: run["resumed"].as_bool().unwrap_or(false),
         }
     }
 }
@@ -573,12 +577,17 @@ pub fn provenance(runs: &[&RunCurve], shown: &dyn Fn(&Path) -> String) -> String
     for r in runs {
         let i = &r.info;
         let budget = format!(
-            "{} updates{}",
+            "{} updates{}{}",
             i.updates_budget.map_or("?".to_string(), |u| u.to_string()),
             if i.wall_clock == "none" {
                 String::new()
             } else {
                 format!(" or {}", i.wall_clock)
+            },
+            if i.resumed {
+                " (its last part, resumed)"
+            } else {
+                ""
             }
         );
         md += &format!(
@@ -612,6 +621,11 @@ pub fn provenance(runs: &[&RunCurve], shown: &dyn Fn(&Path) -> String) -> String
         }
         if let Some(c) = i.checkpoint_every {
             cmd += &format!(" --checkpoint-every {c}");
+        }
+        if i.resumed {
+            cmd += &format!(" --run-dir {} --resume", shown(&r.dir));
+            md +=
+                "# the last part of a resumed run; the parts before it had budgets of their own\n";
         }
         md += &format!("{cmd}\n");
     }
@@ -741,6 +755,39 @@ mod tests {
         assert!((mean - 0.3).abs() < 1e-12 && (std - 0.141_421).abs() < 1e-6);
         let (x, m, sd) = curve[0];
         assert!(x == 100.0 && (m - 0.05).abs() < 1e-12 && (sd - 0.070_710_678).abs() < 1e-9);
+    }
+
+    /// A resumed run's row says its budget is its last part's, and its command resumes it.
+    #[test]
+    fn provenance_marks_a_resumed_run() {
+        let run = RunCurve {
+            dir: PathBuf::from("runs/r"),
+            map: "studio-2n2h".into(),
+            method: "lsa".into(),
+            seed: 2,
+            overall: vec![(60_000.0, 0.25)],
+            hard: Vec::new(),
+            targets: Vec::new(),
+            info: RunInfo {
+                updates_budget: Some(70_000),
+                wall_clock: "52m".into(),
+                actors: Some(4),
+                resumed: true,
+                ..RunInfo::default()
+            },
+        };
+        let md = provenance(&[&run], &|p: &Path| p.display().to_string());
+        assert!(
+            md.contains("| 70000 updates or 52m (its last part, resumed) | 60000 updates |"),
+            "{md}"
+        );
+        assert!(
+            md.contains(
+                "deploy/run.sh --map studio-2n2h --method lsa --seed 2 --updates 70000 \
+                 --wall-clock 52m --actors 4 --run-dir runs/r --resume\n"
+            ),
+            "{md}"
+        );
     }
 
     /// The paper's convention on the same made-up curves as below: baseline B's best 0.3 at
