@@ -87,6 +87,19 @@ struct StepCoefficients {
 /// One fused AMSGrad update of a parameter slice, as PyTorch computes it:
 /// `m ← β1·m + (1−β1)·g`, `v ← β2·v + (1−β2)·g²`, `v_max ← max(v_max, v)`,
 /// `p ← p − lr/(1−β1^t) · m / (√v_max / √(1−β2^t) + ε)`.
+/// Refuses a parameter, gradient and optimiser state of different lengths.
+fn check_lengths(p: &[f32], g: &[f32], state: &Moments) -> Result<()> {
+    if p.len() != g.len() || p.len() != state.m.len() {
+        candle_core::bail!(
+            "amsgrad: parameter has {} values, gradient {}, state {}",
+            p.len(),
+            g.len(),
+            state.m.len()
+        );
+    }
+    Ok(())
+}
+
 fn update(p: &mut [f32], g: &[f32], state: &mut Moments, k: StepCoefficients) {
     let Moments { m, v, v_max } = state;
     for ((((p, &g), m), v), v_max) in p.iter_mut().zip(g).zip(m).zip(v).zip(v_max) {
@@ -120,14 +133,7 @@ impl InplaceOp2 for FusedStep<'_> {
         let p = f32_slice_mut(s1, l1)?;
         let g = f32_slice(s2, l2)?;
         let mut state = self.state.borrow_mut();
-        if p.len() != g.len() || p.len() != state.m.len() {
-            candle_core::bail!(
-                "amsgrad: parameter has {} values, gradient {}, state {}",
-                p.len(),
-                g.len(),
-                state.m.len()
-            );
-        }
+        check_lengths(p, g, &state)?;
         update(p, g, &mut state, self.coefficients);
         Ok(())
     }
@@ -224,14 +230,7 @@ fn step_param(
     }
     let mut p = param.flatten_all()?.to_vec1::<f32>()?;
     let g = grad.flatten_all()?.to_vec1::<f32>()?;
-    if p.len() != g.len() || p.len() != state.m.len() {
-        candle_core::bail!(
-            "amsgrad: parameter has {} values, gradient {}, state {}",
-            p.len(),
-            g.len(),
-            state.m.len()
-        );
-    }
+    check_lengths(&p, &g, state)?;
     update(&mut p, &g, state, coefficients);
     overwrite(param, &p)
 }
