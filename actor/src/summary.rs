@@ -345,7 +345,10 @@ pub fn summarise(runs: &[RunCurve], baseline: &str) -> Vec<MethodSummary> {
         .collect()
 }
 
-fn band(name: &str, curve: &[(f64, f64, f64)]) -> Series {
+/// A mean ± std curve: (updates, mean, std).
+type Band = [(f64, f64, f64)];
+
+fn band(name: &str, curve: &Band) -> Series {
     Series {
         name: name.to_string(),
         points: curve.iter().map(|p| (p.0, p.1)).collect(),
@@ -368,29 +371,30 @@ pub fn write_map(
             "map": map, "baseline": baseline, "methods": summaries,
         }))? + "\n",
     )?;
-    Chart {
-        title: format!("{map}: greedy success rate, mean and std over seeds"),
-        x_label: "learner updates".into(),
-        y_label: "success rate".into(),
-        series: summaries
-            .iter()
-            .map(|s| band(&s.method, &s.curve))
-            .collect(),
-        y_range: Some((0.0, 1.0)),
-    }
-    .save(&out.join("comparison.png"))?;
-    if summaries.iter().any(|s| !s.hard_curve.is_empty()) {
+    let success_figure = |title: String, curve: &dyn Fn(&MethodSummary) -> &Band, file: &str| {
         Chart {
-            title: format!("{map}: hard targets' greedy success rate"),
+            title,
             x_label: "learner updates".into(),
             y_label: "success rate".into(),
             series: summaries
                 .iter()
-                .map(|s| band(&s.method, &s.hard_curve))
+                .map(|s| band(&s.method, curve(s)))
                 .collect(),
             y_range: Some((0.0, 1.0)),
         }
-        .save(&out.join("hard_targets.png"))?;
+        .save(&out.join(file))
+    };
+    success_figure(
+        format!("{map}: greedy success rate, mean and std over seeds"),
+        &|s| &s.curve,
+        "comparison.png",
+    )?;
+    if summaries.iter().any(|s| !s.hard_curve.is_empty()) {
+        success_figure(
+            format!("{map}: hard targets' greedy success rate"),
+            &|s| &s.hard_curve,
+            "hard_targets.png",
+        )?;
     }
     let pct = |(m, s): (f64, f64)| format!("{:.1} ± {:.1} %", 100.0 * m, 100.0 * s);
     let mut md = format!(
@@ -423,17 +427,11 @@ pub fn write_map(
         md += &format!("| {} | {} |\n", s.method, cells.join(" | "));
     }
     for (x, name) in names.iter().enumerate() {
-        Chart {
-            title: format!("{map}: {name}, greedy success rate"),
-            x_label: "learner updates".into(),
-            y_label: "success rate".into(),
-            series: summaries
-                .iter()
-                .map(|s| band(&s.method, &s.targets[x].curve))
-                .collect(),
-            y_range: Some((0.0, 1.0)),
-        }
-        .save(&out.join(target_figure(name)))?;
+        success_figure(
+            format!("{map}: {name}, greedy success rate"),
+            &|s| &s.targets[x].curve,
+            &target_figure(name),
+        )?;
     }
     Ok(md)
 }
