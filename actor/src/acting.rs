@@ -23,7 +23,7 @@ use candle_core::{Device, Tensor};
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::PortFactory;
-use learner::{LstmState, ModelConfig, Policy, SeededInit};
+use model::{LstmState, ModelConfig, Policy, SeededInit};
 use proto::episode::EpisodeResult;
 use proto::goal::GoalState;
 use proto::querying::QueryingDistribution;
@@ -36,7 +36,7 @@ use rand_core::Rng;
 use rand_pcg::Pcg64Mcg;
 use tracing::{info, warn};
 
-use crate::sim::{Env, seeded_rng, uniform, uniform_index};
+use sim::{Env, seeded_rng, uniform, uniform_index};
 
 /// What `actor run` is told.
 #[derive(Debug, Clone)]

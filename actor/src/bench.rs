@@ -5,7 +5,7 @@ use std::time::{Duration, Instant};
 use proto::{Action, MapName};
 use serde::Serialize;
 
-use crate::sim::{Env, seeded_rng, uniform_index};
+use sim::{Env, seeded_rng, uniform_index};
 
 /// What `actor bench` prints.
 #[derive(Debug, Clone, Serialize)]

@@ -6,8 +6,8 @@ use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
 use proto::{Action, MapName};
 
-use crate::sim::{Env, seeded_rng, uniform_index};
 use crate::{acting, bench, eval, ipc_bench, picture, random_agent, summary, video};
+use sim::{Env, seeded_rng, uniform_index};
 
 /// The L-SA actor and its built-in first-person simulator.
 #[derive(Debug, Parser)]
@@ -348,7 +348,7 @@ fn render(args: &RenderArgs) -> Result<()> {
         path.push(env.position());
     }
     path.push(env.position());
-    let heading = crate::sim::bam_to_degrees(env.heading());
+    let heading = sim::bam_to_degrees(env.heading());
     picture::write_top_down(
         env.geometry(),
         env.items(),

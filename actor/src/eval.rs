@@ -9,14 +9,14 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use candle_core::{Device, Tensor};
-use learner::{LstmState, ModelConfig, Policy, SeededInit};
+use model::{LstmState, ModelConfig, Policy, SeededInit};
 use proto::rollout::Outcome;
 use proto::run_files::{latest_checkpoint, updates_of};
 use proto::{Action, MapName, STACK_BYTES};
 use serde::Serialize;
 
-use crate::sim::{Env, seeded_rng, uniform_index};
 use crate::stats::wilson_interval;
+use sim::{Env, seeded_rng, uniform_index};
 
 /// The score of one target.
 #[derive(Debug, Clone, PartialEq, Serialize)]

@@ -1,4 +1,4 @@
-//! The actor: the built-in simulator ([`sim`]) and the commands that drive it without a
+//! The actor: the built-in simulator ([`sim`](::sim)) and the commands that drive it without a
 //! policy: the uniformly random agent ([`random_agent`]), pictures of what the agent sees
 //! ([`picture`]) and the simulator benchmark ([`bench`]); and the acting loop of a training run
 //! ([`acting`]) and the evaluation of a checkpoint ([`eval`], its episodes as GIFs: [`video`]), with the learner's network as a
@@ -16,7 +16,6 @@ pub mod paper;
 pub mod picture;
 pub mod random_agent;
 pub mod signals;
-pub mod sim;
 pub mod stats;
 pub mod summary;
 pub mod video;

@@ -6,7 +6,7 @@ use clap::Parser;
 fn main() -> ExitCode {
     // Candle's spin pool off and large buffers kept, as in the learner: the actors' forward
     // passes share the cores with it.
-    learner::runtime::configure();
+    model::runtime::configure();
     let cli = match actor::cli::Cli::try_parse() {
         Ok(cli) => cli,
         Err(e) if !e.use_stderr() => {

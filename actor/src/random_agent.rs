@@ -7,8 +7,8 @@ use proto::rollout::Outcome;
 use proto::{Action, Difficulty, MapName};
 use serde::Serialize;
 
-use crate::sim::{Env, seeded_rng, uniform_index};
 use crate::stats::wilson_interval;
+use sim::{Env, seeded_rng, uniform_index};
 
 /// Per-instruction counts of one random-agent run.
 #[derive(Debug, Clone, PartialEq, Eq)]

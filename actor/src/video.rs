@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use image::codecs::gif::{GifEncoder, Repeat};
 use image::{Delay, Frame, Rgb, RgbImage, RgbaImage};
-use learner::Policy;
+use model::Policy;
 use nalgebra::Point2;
 use proto::rollout::Outcome;
 use proto::{FRAME_BYTES, MapName, OBS_HEIGHT, OBS_WIDTH, PLANE_BYTES, STACK_BYTES};
@@ -22,7 +22,7 @@ use storage_daemon::font;
 
 use crate::eval::play_greedy_watched;
 use crate::picture::top_down;
-use crate::sim::{Env, bam_to_degrees};
+use sim::{Env, bam_to_degrees};
 
 /// Pixels per observation pixel in the first-person view.
 const UPSCALE: u32 = 6;
@@ -216,7 +216,7 @@ fn compose(
 mod tests {
     use candle_core::Device;
     use image::AnimationDecoder;
-    use learner::{ModelConfig, SeededInit};
+    use model::{ModelConfig, SeededInit};
 
     use super::*;
 
@@ -265,8 +265,8 @@ mod tests {
         // The start of episode 0, as the evaluation sets it up.
         let mut env = Env::new(map, 1);
         env.reseed(1, 0);
-        let mut rng = crate::sim::seeded_rng(1, 1 << 40);
-        env.reset(crate::sim::uniform_index(&mut rng, 4));
+        let mut rng = sim::seeded_rng(1, 1 << 40);
+        env.reset(sim::uniform_index(&mut rng, 4));
         let view = newest_frame(env.observation());
         let frame = image::codecs::gif::GifDecoder::new(std::io::BufReader::new(
             File::open(&videos[0].path).unwrap(),

@@ -3,7 +3,7 @@
 //!
 //! Each thread count runs in its own child process (`RAYON_NUM_THREADS`), because candle's and
 //! gemm's thread pools are sized once, at start; candle's spin-waiting element-wise pool stays
-//! off in the children as in every learner process (see [`crate::runtime`]). A child times, as the median over `reps`
+//! off in the children as in every learner process (see [`model::runtime`]). A child times, as the median over `reps`
 //! after one warm-up: the combined update (A3C on one T = 20 episode + SupCon on 80 goal
 //! states, forward, backward, clipping and AMSGrad), the A3C-only and SupCon-only updates, an
 //! inference step at batch 1 and 20, and a square f32 matmul. FLOPs are counted from the
@@ -19,10 +19,10 @@ use candle_core::{DType, Device, Tensor};
 use proto::{NUM_ACTIONS, OBS_HEIGHT, STACK_CHANNELS};
 use serde_json::{Value, json};
 
-use crate::init::SeededInit;
-use crate::model::{LstmState, ModelConfig, Policy};
 use crate::optim::AmsGradConfig;
 use crate::train::{Episode, SupconBatch, Trainer};
+use model::SeededInit;
+use model::{LstmState, ModelConfig, Policy};
 
 /// Steps of the benchmark episode.
 pub const EPISODE_STEPS: usize = 20;

@@ -14,9 +14,9 @@ use std::path::{Path, PathBuf};
 
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 
-use crate::model::Policy;
 use crate::optim::{AmsGrad, AmsGradConfig, Moments};
-use crate::tensor_ops::overwrite;
+use model::Policy;
+use model::tensor_ops::overwrite;
 
 /// The `format` metadata value of this layout.
 pub const FORMAT: &str = "lsa-learner-1";
@@ -260,11 +260,11 @@ mod tests {
     use candle_core::Device;
 
     use super::*;
-    use crate::SeededInit;
-    use crate::model::ModelConfig;
     use crate::optim::AmsGradConfig;
-    use crate::testing::{policy, random_stacks};
     use crate::train::{Episode, Trainer};
+    use model::ModelConfig;
+    use model::SeededInit;
+    use model::testing::{policy, random_stacks};
 
     struct Dir(PathBuf);
 

@@ -152,7 +152,7 @@ mod tests {
     use candle_core::Var;
 
     use super::*;
-    use crate::testing::random_values;
+    use model::testing::random_values;
 
     fn scalar(t: &Tensor) -> f64 {
         f64::from(t.to_scalar::<f32>().unwrap())

@@ -147,7 +147,7 @@ fn run(args: RunArgs) -> ExitCode {
 }
 
 fn main() -> ExitCode {
-    learner::runtime::configure();
+    model::runtime::configure();
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
         Err(e) if !e.use_stderr() => {

@@ -5,7 +5,7 @@ use std::cell::RefCell;
 
 use candle_core::{CpuStorage, InplaceOp2, Layout, Result, Storage, Tensor};
 
-use crate::tensor_ops::{f32_slice, f32_slice_mut, overwrite};
+use model::tensor_ops::{f32_slice, f32_slice_mut, overwrite};
 
 /// Learning rate of SPEC §4.
 pub const LEARNING_RATE: f64 = 7e-5;

@@ -30,7 +30,7 @@ use tracing::{info, warn};
 use crate::checkpoint::{self, Counters};
 use crate::optim::AmsGradConfig;
 use crate::train::{Episode, SupconBatch, Trainer, UpdateStats};
-use crate::{ModelConfig, Policy, SeededInit};
+use model::{ModelConfig, Policy, SeededInit};
 
 /// What `learner run` is told.
 #[derive(Debug, Clone, Serialize)]
@@ -73,7 +73,7 @@ const SUPCON_TIMEOUT: Duration = Duration::from_secs(2);
 /// has none.
 pub fn starting_point(options: &LearnerOptions) -> Result<(Trainer, Counters)> {
     let config = ModelConfig::paper(options.map.targets().len());
-    let device = crate::runtime::training_device()?;
+    let device = model::runtime::training_device()?;
     let policy = Policy::new(&config, SeededInit::var_builder(options.seed, &device))?;
     let mut trainer = Trainer::new(policy, AmsGradConfig::default());
     let existing = latest_checkpoint(&options.run_dir).with_context(|| {

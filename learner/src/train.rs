@@ -4,8 +4,8 @@
 use candle_core::{Result, Tensor};
 
 use crate::loss::{ENTROPY_BETA, GAMMA, SUPCON_ETA, SUPCON_TEMPERATURE, a3c_loss, supcon_loss};
-use crate::model::{LstmState, Policy};
 use crate::optim::{AmsGrad, AmsGradConfig, MAX_GRAD_NORM, clip_coefficient, grad_norm};
+use model::{LstmState, Policy};
 
 /// One episode as the learner trains on it.
 #[derive(Debug, Clone, Copy)]
@@ -161,7 +161,7 @@ impl Trainer {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::testing::{policy, random_stacks};
+    use model::testing::{policy, random_stacks};
 
     /// A fixed tiny batch: one 5-step episode and 8 goal states of 2 labels.
     struct Batch {

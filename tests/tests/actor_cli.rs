@@ -104,7 +104,8 @@ fn random_prints_a_table_by_default() {
 /// snapshot holding 3 goal states of Card and 2 of Skull.
 fn evaluable_run(dir: &std::path::Path) {
     use candle_core::Device;
-    use learner::{ModelConfig, Policy, SeededInit, checkpoint, optim::AmsGradConfig};
+    use learner::{checkpoint, optim::AmsGradConfig};
+    use model::{ModelConfig, Policy, SeededInit};
     use storage_daemon::{config::DaemonConfig, state::State, storage::Entry};
     let map = proto::MapName::Studio2N2H;
     let policy = Policy::new(

@@ -6,7 +6,7 @@ use std::time::Duration;
 
 use candle_core::Device;
 use iceoryx2::prelude::*;
-use learner::{ModelConfig, Policy, SeededInit};
+use model::{ModelConfig, Policy, SeededInit};
 use proto::rollout::Rollout;
 use proto::run_files::{checkpoint_path, list_checkpoints};
 use proto::weights::WeightsHeader;

@@ -6,7 +6,7 @@ use rand_core::Rng;
 use rand_pcg::Pcg64Mcg;
 
 use crate::init::SeededInit;
-use crate::model::{ModelConfig, Policy};
+use crate::policy::{ModelConfig, Policy};
 
 /// A generator for test data.
 pub fn rng(seed: u64) -> Pcg64Mcg {

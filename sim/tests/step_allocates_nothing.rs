@@ -4,8 +4,8 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
-use actor::sim::{Env, seeded_rng, uniform_index};
 use proto::{Action, MapName};
+use sim::{Env, seeded_rng, uniform_index};
 
 thread_local! {
     static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };

@@ -98,7 +98,7 @@ pub const HARD_RADIUS: f64 = 450.0;
 /// Normal targets may spawn right next to the start, as in V1, as long as the boxes do not
 /// overlap.
 pub const NORMAL_MIN_START_DISTANCE: f64 = 0.0;
-/// Calibrated on Studio-2N2H (see [`crate::sim`]): its normal targets keep this gap from the
+/// Calibrated on Studio-2N2H (see [`crate`]): its normal targets keep this gap from the
 /// outer walls, i.e. spawn in the central 528×528 of the room. Every other map uses 0 (V1's
 /// objects spawn up to the walls).
 pub const STUDIO_2N2H_NORMAL_WALL_MARGIN: f64 = 100.0;

@@ -47,6 +47,7 @@
 pub mod look;
 pub mod map;
 pub mod render;
+pub mod top_down;
 
 use nalgebra::{Point2, Vector2};
 use proto::rollout::Outcome;
