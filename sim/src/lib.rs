@@ -46,6 +46,7 @@
 
 pub mod look;
 pub mod map;
+pub mod pool;
 pub mod render;
 pub mod top_down;
 
