@@ -25,6 +25,8 @@ pub enum Command {
     Random(RandomArgs),
     /// Write PNGs of the first observation and a top-down map of one random episode.
     Render(RenderArgs),
+    /// Replay one episode with given actions and write its observation stacks as raw bytes.
+    Replay(ReplayArgs),
     /// Measure simulator steps and rendered frames per second on one thread.
     Bench(BenchArgs),
     /// Score a checkpoint: greedy episodes with uniformly random instructions, per-target and
@@ -183,6 +185,32 @@ pub struct RenderArgs {
     pub out: PathBuf,
 }
 
+/// `actor replay`.
+#[derive(Debug, Args)]
+pub struct ReplayArgs {
+    /// Map to play.
+    #[arg(long, default_value = "studio-2n2h")]
+    pub map: MapName,
+    /// Seed of the episode's layout.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// The episode stream (env `i` of a Python pool plays stream `i` first).
+    #[arg(long, default_value_t = 0)]
+    pub stream: u64,
+    /// The instruction (target index).
+    #[arg(long, default_value_t = 0)]
+    pub instruction: usize,
+    /// The actions, comma-separated: 0 turn left, 1 turn right, 2 forward.
+    #[arg(long, value_delimiter = ',', value_parser = clap::value_parser!(u8).range(0..3))]
+    pub actions: Vec<u8>,
+    /// Start with a random heading (drawn from the episode's generator).
+    #[arg(long)]
+    pub random_heading: bool,
+    /// File to write: the first stack, then one after each step (16 × 42 × 42 bytes each).
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
 /// `actor bench`.
 #[derive(Debug, Args)]
 pub struct BenchArgs {
@@ -222,6 +250,7 @@ pub fn run(cli: Cli) -> Result<()> {
             }
         }
         Command::Render(args) => render(&args)?,
+        Command::Replay(args) => replay(&args)?,
         Command::Eval(args) if args.all => {
             if !args.run_dir.is_dir() {
                 anyhow::bail!("no run directory {}", args.run_dir.display());
@@ -329,6 +358,42 @@ pub fn run(cli: Cli) -> Result<()> {
             }
         }
     }
+    Ok(())
+}
+
+fn replay(args: &ReplayArgs) -> Result<()> {
+    let targets = args.map.targets().len();
+    if args.instruction >= targets {
+        anyhow::bail!(
+            "--instruction {} is not a target of {} (0..{targets})",
+            args.instruction,
+            args.map
+        );
+    }
+    let mut env = Env::new(args.map, args.seed);
+    env.set_random_heading(args.random_heading);
+    env.reseed(args.seed, args.stream);
+    env.reset(args.instruction);
+    let mut bytes = env.observation().to_vec();
+    let mut outcome = None;
+    for &a in &args.actions {
+        outcome = env.step(Action::ALL[usize::from(a)]).outcome;
+        bytes.extend_from_slice(env.observation());
+        if outcome.is_some() {
+            break;
+        }
+    }
+    std::fs::write(&args.out, &bytes)
+        .with_context(|| format!("cannot write {}", args.out.display()))?;
+    let end = match outcome {
+        Some(o) => format!("the episode ended after {} steps: {o:?}", env.steps()),
+        None => format!("the episode goes on after {} steps", env.steps()),
+    };
+    println!(
+        "wrote {} observation stacks to {}; {end}",
+        bytes.len() / proto::STACK_BYTES,
+        args.out.display()
+    );
     Ok(())
 }
 
