@@ -361,55 +361,14 @@ impl Evaluation {
     }
 }
 
-/// Rewrites an `eval.csv` written with fewer columns (by an older version, before the
-/// goal-state values) under `header`, leaving the cells it lacks empty; the file is replaced
-/// atomically. A file with a column `header` does not have is refused: it is not ours.
-fn upgrade_columns(path: &Path, header: &str) -> Result<()> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let mut lines = text.lines();
-    let old: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
-    if old.join(",") == header {
-        return Ok(());
-    }
-    let new: Vec<&str> = header.split(',').collect();
-    if let Some(foreign) = old.iter().find(|c| !new.contains(c)) {
-        bail!(
-            "{} has a column `{foreign}` that evaluations of this map do not write; move it \
-             aside to start a new one",
-            path.display()
-        );
-    }
-    let mut out = format!("{header}\n");
-    for line in lines.filter(|l| !l.is_empty()) {
-        let cells: Vec<&str> = line.split(',').collect();
-        let row: Vec<&str> = new
-            .iter()
-            .map(|c| {
-                old.iter()
-                    .position(|o| o == c)
-                    .and_then(|i| cells.get(i).copied())
-                    .unwrap_or("")
-            })
-            .collect();
-        out += &(row.join(",") + "\n");
-    }
-    let temporary = path.with_extension("csv.upgrade");
-    std::fs::write(&temporary, out)
-        .and_then(|()| std::fs::rename(&temporary, path))
-        .with_context(|| format!("cannot rewrite {}", path.display()))?;
-    tracing::info!("{}: added the columns of this version", path.display());
-    Ok(())
-}
-
 /// Appends `evaluation` to the run's `eval.csv`, creating it with its header, or first giving
 /// an older file the columns it lacks.
 pub fn record(run_dir: &Path, map: MapName, evaluation: &Evaluation) -> Result<()> {
     use std::io::Write;
     let path = run_dir.join("eval.csv");
     let fresh = !path.exists();
-    if !fresh {
-        upgrade_columns(&path, &Evaluation::csv_header(map))?;
+    if !fresh && proto::run_files::upgrade_csv_columns(&path, &Evaluation::csv_header(map))? {
+        tracing::info!("{}: added the columns of this version", path.display());
     }
     let mut file = std::fs::OpenOptions::new()
         .create(true)

@@ -61,10 +61,13 @@ pub struct LearnerOptions {
 pub const CONFIG_FILE: &str = "learner.json";
 /// Its metrics file.
 pub const CSV_FILE: &str = "learner.csv";
-const CSV_HEADER: &str = "unix_time,updates,episodes,weights_version,episodes_per_s,\
-                          env_steps_per_s,loss_total,loss_policy,loss_value,entropy,loss_supcon,\
-                          grad_norm,policy_lag_mean,policy_lag_max,training_success,\
-                          supcon_share,update_ms";
+/// The columns of `learner.csv`. `entropy` is the policy's entropy summed over an episode's
+/// steps (mean per update); `entropy_per_step` is the mean per agent step, at most ln 3 =
+/// 1.0986 nats, where a policy that has learned nothing stays.
+pub const CSV_HEADER: &str = "unix_time,updates,episodes,weights_version,episodes_per_s,\
+                              env_steps_per_s,loss_total,loss_policy,loss_value,entropy,\
+                              entropy_per_step,loss_supcon,grad_norm,policy_lag_mean,\
+                              policy_lag_max,training_success,supcon_share,update_ms";
 const REPORT_EVERY: Duration = Duration::from_secs(5);
 const SUPCON_TIMEOUT: Duration = Duration::from_secs(2);
 
@@ -194,6 +197,12 @@ fn write_checkpoint(
 
 fn open_csv(path: &Path, resume: bool) -> Result<BufWriter<File>> {
     let fresh = !resume || !path.exists();
+    if !fresh
+        && proto::run_files::upgrade_csv_columns(path, CSV_HEADER)
+            .context("cannot continue learner.csv")?
+    {
+        info!("{}: added the columns of this version", path.display());
+    }
     let file = if fresh {
         File::create(path)
     } else {
@@ -454,7 +463,7 @@ fn report(csv: &mut BufWriter<File>, c: &Counters, i: &Interval, seconds: f64) -
         .as_secs_f64();
     writeln!(
         csv,
-        "{now:.3},{},{},{},{:.3},{:.1},{:.5},{:.5},{:.5},{:.5},{supcon},{:.4},{:.2},{},{:.4},{:.3},{:.2}",
+        "{now:.3},{},{},{},{:.3},{:.1},{:.5},{:.5},{:.5},{:.5},{:.5},{supcon},{:.4},{:.2},{},{:.4},{:.3},{:.2}",
         c.updates,
         c.episodes,
         c.weights_version,
@@ -464,6 +473,7 @@ fn report(csv: &mut BufWriter<File>, c: &Counters, i: &Interval, seconds: f64) -
         i.stats.policy / steps,
         i.stats.value / steps,
         i.stats.entropy / steps,
+        i.stats.entropy / i.steps.max(1) as f64,
         i.stats.grad_norm / steps,
         i.lag_sum as f64 / n,
         i.lag_max,
@@ -473,13 +483,15 @@ fn report(csv: &mut BufWriter<File>, c: &Counters, i: &Interval, seconds: f64) -
     )?;
     csv.flush()?;
     info!(
-        "{} updates · {:.1} updates/s · {:.0} env steps/s · loss {:.3} (supcon {}) · grad norm \
-         {:.2} · policy lag {:.1} (max {}) · training success {:.1}% · {:.1} ms/update",
+        "{} updates · {:.1} updates/s · {:.0} env steps/s · loss {:.3} (supcon {}) · entropy \
+         {:.3} nats/step · grad norm {:.2} · policy lag {:.1} (max {}) · training success \
+         {:.1}% · {:.1} ms/update",
         c.updates,
         i.updates as f64 / seconds,
         i.steps as f64 / seconds,
         i.stats.total / steps,
         if supcon.is_empty() { "off" } else { &supcon },
+        i.stats.entropy / i.steps.max(1) as f64,
         i.stats.grad_norm / steps,
         i.lag_sum as f64 / n,
         i.lag_max,

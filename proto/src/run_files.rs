@@ -1,7 +1,8 @@
 //! Where the learner's files live in a run directory, so the evaluator and `run.sh` find them
 //! (a contract between processes like the channels are):
 //! `learner.json`, `learner.csv` and `checkpoints/checkpoint-<updates>.safetensors` (the update
-//! count zero-padded to ten digits, so names sort as counts do).
+//! count zero-padded to ten digits, so names sort as counts do); and how a run's CSV file
+//! written by an older version gains the columns of this one ([`upgrade_csv_columns`]).
 
 use std::path::{Path, PathBuf};
 
@@ -78,4 +79,70 @@ mod tests {
         assert_eq!(latest_checkpoint(&dir).unwrap().unwrap().0, 15_000);
         std::fs::remove_dir_all(dir).unwrap();
     }
+}
+
+/// Why a CSV file of a run could not be brought to this version's columns.
+#[derive(Debug, thiserror::Error)]
+pub enum CsvUpgradeError {
+    /// The file could not be read or rewritten.
+    #[error("cannot rewrite {}: {source}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// What the OS said.
+        source: std::io::Error,
+    },
+    /// The file has a column this version does not write: it is not ours to change.
+    #[error(
+        "{} has a column `{column}` that this version does not write; move it aside to start a new one",
+        path.display()
+    )]
+    Foreign {
+        /// The file.
+        path: PathBuf,
+        /// The column.
+        column: String,
+    },
+}
+
+/// Rewrites the CSV file `path` written with fewer columns (by an older version) under
+/// `header`, leaving the cells it lacks empty; the file is replaced atomically. Returns
+/// whether it changed anything. A file with a column `header` does not have is refused.
+pub fn upgrade_csv_columns(path: &Path, header: &str) -> Result<bool, CsvUpgradeError> {
+    let io = |source| CsvUpgradeError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let text = std::fs::read_to_string(path).map_err(io)?;
+    let mut lines = text.lines();
+    let old: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+    if old.join(",") == header {
+        return Ok(false);
+    }
+    let new: Vec<&str> = header.split(',').collect();
+    if let Some(foreign) = old.iter().find(|c| !new.contains(c)) {
+        return Err(CsvUpgradeError::Foreign {
+            path: path.to_path_buf(),
+            column: foreign.to_string(),
+        });
+    }
+    let mut out = format!("{header}\n");
+    for line in lines.filter(|l| !l.is_empty()) {
+        let cells: Vec<&str> = line.split(',').collect();
+        let row: Vec<&str> = new
+            .iter()
+            .map(|c| {
+                old.iter()
+                    .position(|o| o == c)
+                    .and_then(|i| cells.get(i).copied())
+                    .unwrap_or("")
+            })
+            .collect();
+        out += &(row.join(",") + "\n");
+    }
+    let temporary = path.with_extension("csv.upgrade");
+    std::fs::write(&temporary, out)
+        .and_then(|()| std::fs::rename(&temporary, path))
+        .map_err(io)?;
+    Ok(true)
 }

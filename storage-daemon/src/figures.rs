@@ -123,7 +123,7 @@ pub fn column_series(table: &Table, x: &str, columns: &[(&str, &str)]) -> Result
         .collect()
 }
 
-/// The learner's losses, speed and policy lag against updates.
+/// The learner's losses, policy entropy, speed and policy lag against updates.
 pub fn learner_figures(run_dir: &Path, plots: &Path) -> Result<Vec<PathBuf>> {
     let table = Table::read(&run_dir.join(LEARNER_CSV))?;
     let mut written = Vec::new();
@@ -139,6 +139,12 @@ pub fn learner_figures(run_dir: &Path, plots: &Path) -> Result<Vec<PathBuf>> {
             ][..],
         ),
         (
+            "policy_entropy.png",
+            "policy entropy per agent step, nats (uniform over 3 actions: 1.099)",
+            "nats",
+            &[("entropy", "entropy_per_step")][..],
+        ),
+        (
             "learner_speed.png",
             "learner updates per second",
             "updates/s",
@@ -151,6 +157,10 @@ pub fn learner_figures(run_dir: &Path, plots: &Path) -> Result<Vec<PathBuf>> {
             &[("mean", "policy_lag_mean"), ("max", "policy_lag_max")][..],
         ),
     ] {
+        // The learner of runs made before `entropy_per_step` did not write it: no figure.
+        if file == "policy_entropy.png" && table.column("entropy_per_step").is_err() {
+            continue;
+        }
         let chart = Chart {
             title: title.into(),
             x_label: "learner updates".into(),
@@ -324,6 +334,52 @@ mod tests {
         }
         let err = grouped_series(&table, "name", "updates", "success_rate").unwrap_err();
         assert!(err.to_string().contains("no column `updates`"), "{err}");
+        std::fs::remove_dir_all(dir).unwrap();
+    }
+
+    /// learner.csv gives four figures; one of a run made before `entropy_per_step` (the
+    /// column removed) gives the other three, and no error.
+    #[test]
+    fn learner_figures_draw_entropy_where_the_column_is() {
+        let dir = std::env::temp_dir().join(format!("lsa-learner-figs-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let header = "updates,episodes_per_s,loss_value,loss_policy,entropy,entropy_per_step,\
+                      loss_supcon,policy_lag_mean,policy_lag_max";
+        std::fs::write(
+            dir.join(LEARNER_CSV),
+            format!(
+                "{header}\n10,5.0,1.0,0.5,20.0,1.09,,2.0,3\n20,5.5,0.8,0.4,19.0,1.07,3.9,2.5,4\n"
+            ),
+        )
+        .unwrap();
+        let names = |written: Vec<PathBuf>| -> Vec<String> {
+            written
+                .iter()
+                .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
+                .collect()
+        };
+        let written = names(learner_figures(&dir, &dir).unwrap());
+        assert_eq!(
+            written,
+            [
+                "learner_losses.png",
+                "policy_entropy.png",
+                "learner_speed.png",
+                "policy_lag.png"
+            ]
+        );
+        let old_header = header.replace("entropy_per_step,", "");
+        std::fs::write(
+            dir.join(LEARNER_CSV),
+            format!("{old_header}\n10,5.0,1.0,0.5,20.0,,2.0,3\n"),
+        )
+        .unwrap();
+        let written = names(learner_figures(&dir, &dir).unwrap());
+        assert_eq!(
+            written,
+            ["learner_losses.png", "learner_speed.png", "policy_lag.png"]
+        );
         std::fs::remove_dir_all(dir).unwrap();
     }
 }

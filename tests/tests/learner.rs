@@ -172,6 +172,16 @@ fn the_learner_trains_on_rollouts_publishes_what_it_holds_and_resumes() {
     assert!(!out.status.success() && err.contains("--resume"), "{err}");
     assert_eq!(err.trim().lines().count(), 1, "{err}");
 
+    // A learner.csv of the version before `entropy_per_step` gains the column, empty in its
+    // rows, when the run is resumed.
+    let old_header = learner::process::CSV_HEADER.replace("entropy_per_step,", "");
+    let old_row = "1.0,6,6,7,1.0,20.0,1.0,1.0,1.0,3.0,,10.0,0.5,1,0.0,0.0,50.0";
+    std::fs::write(
+        dir.join("learner.csv"),
+        format!("{old_header}\n{old_row}\n"),
+    )
+    .unwrap();
+
     // --resume continues from update 6 with the checkpoint's weights.
     let mut args = learner_args(dir_s, &prefix, "9");
     args.push("--resume");
@@ -184,6 +194,13 @@ fn the_learner_trains_on_rollouts_publishes_what_it_holds_and_resumes() {
     }
     assert!(resumed.wait_timeout(LONG).expect("stops at 9").success());
     assert_eq!(checkpoint_weights(&checkpoint_path(&dir, 9)).1.updates, 9);
+    let csv = std::fs::read_to_string(dir.join("learner.csv")).unwrap();
+    let lines: Vec<&str> = csv.lines().collect();
+    assert_eq!(lines[0], learner::process::CSV_HEADER);
+    assert_eq!(
+        lines[1],
+        "1.0,6,6,7,1.0,20.0,1.0,1.0,1.0,3.0,,,10.0,0.5,1,0.0,0.0,50.0"
+    );
 
     drop(actor);
     proto::services::remove_stale_files(&prefix).unwrap();

@@ -75,6 +75,16 @@ fn csv_rows(path: &Path) -> Vec<Vec<String>> {
         .collect()
 }
 
+/// The index of column `name` in the CSV file `path`.
+fn csv_column(path: &Path, name: &str) -> usize {
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    let header = text.lines().next().unwrap_or_default();
+    header
+        .split(',')
+        .position(|c| c == name)
+        .unwrap_or_else(|| panic!("no column {name} in {}: {header}", path.display()))
+}
+
 #[test]
 fn a_short_run_learns_fills_the_storage_evaluates_and_stops_at_its_budget() {
     let scratch = Scratch::new("run-short");
@@ -106,9 +116,20 @@ fn a_short_run_learns_fills_the_storage_evaluates_and_stops_at_its_budget() {
     let last = learner.last().expect("learner.csv rows");
     let updates: u64 = last[1].parse().unwrap();
     let version: u64 = last[3].parse().unwrap();
-    let lag_max: u64 = last[13].parse().unwrap();
+    let lag_max: u64 = last[csv_column(&dir.join("learner.csv"), "policy_lag_max")]
+        .parse()
+        .unwrap();
     assert!(updates >= 150, "{last:?}");
     assert!(lag_max < version / 2, "lag {lag_max} at version {version}");
+    // Per step, the entropy of a policy over 3 actions is at most ln 3 (a young policy is
+    // near it).
+    let entropy: f64 = last[csv_column(&dir.join("learner.csv"), "entropy_per_step")]
+        .parse()
+        .unwrap();
+    assert!(
+        entropy > 0.5 && entropy <= 3f64.ln() + 1e-6,
+        "entropy {entropy}"
+    );
     let inspect = Command::new(binary("storage-daemon"))
         .args(["inspect", dir.to_str().unwrap(), "--json"])
         .output()
@@ -142,6 +163,7 @@ fn a_short_run_learns_fills_the_storage_evaluates_and_stops_at_its_budget() {
         "plots/eval_success.png",
         "plots/goal_state_values.png",
         "plots/learner_losses.png",
+        "plots/policy_entropy.png",
     ] {
         assert!(dir.join(f).exists(), "no {f}");
     }
