@@ -60,6 +60,14 @@ impl NativePool {
             .map_err(|_| PyValueError::new_err("observation buffer is not C-contiguous"))
     }
 
+    fn env_index(&self, env_id: i64) -> PyResult<usize> {
+        let n = self.pool.len();
+        usize::try_from(env_id)
+            .ok()
+            .filter(|&i| i < n)
+            .ok_or_else(|| PyIndexError::new_err(format!("env_id {env_id} not in 0..{n}")))
+    }
+
     fn reports<'py>(&self, py: Python<'py>) -> Reports<'py> {
         let r = self.pool.reports();
         (
@@ -157,6 +165,35 @@ impl NativePool {
             .map_err(value_error)
     }
 
+    /// Env `env_id`'s current episode in world units (Doom's; y up): the agent's position and
+    /// heading in degrees, and each target's index, class, difficulty and position.
+    #[pyo3(signature = (env_id=0))]
+    fn layout<'py>(&self, py: Python<'py>, env_id: i64) -> PyResult<Bound<'py, PyDict>> {
+        let env = self.pool.env(self.env_index(env_id)?);
+        let out = PyDict::new(py);
+        let p = env.position();
+        out.set_item("agent", (p.x, p.y, sim::bam_to_degrees(env.heading())))?;
+        let targets: Vec<(usize, &str, &str, f64, f64)> = env
+            .items()
+            .iter()
+            .enumerate()
+            .map(|(k, item)| {
+                let s = item.spec;
+                (
+                    k,
+                    s.class.name(),
+                    s.difficulty.name(),
+                    item.pos.x,
+                    item.pos.y,
+                )
+            })
+            .collect();
+        out.set_item("targets", targets)?;
+        out.set_item("instruction", env.instruction())?;
+        out.set_item("steps", env.steps())?;
+        Ok(out)
+    }
+
     /// Env `env_id`'s newest frame `(42, 42, 3)` and the map from above `(size, size, 3)`
     /// with its targets and the path of its current episode.
     #[pyo3(signature = (env_id=0, size=320))]
@@ -166,11 +203,7 @@ impl NativePool {
         env_id: i64,
         size: u32,
     ) -> PyResult<(Picture<'py>, Picture<'py>)> {
-        let n = self.pool.len();
-        let i = usize::try_from(env_id)
-            .ok()
-            .filter(|&i| i < n)
-            .ok_or_else(|| PyIndexError::new_err(format!("env_id {env_id} not in 0..{n}")))?;
+        let i = self.env_index(env_id)?;
         if !(64..=4096).contains(&size) {
             return Err(PyValueError::new_err(format!(
                 "size {size} is not in 64..=4096 pixels"

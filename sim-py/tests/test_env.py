@@ -249,6 +249,26 @@ def test_render_gives_the_frame_and_the_map_from_above():
     assert (frame == np.moveaxis(newest[:3], 0, -1)).all()
 
 
+def test_layout_names_the_targets_and_the_agent_moves():
+    env = lsa_sim.make("studio-2n2h", num_envs=1, seed=0)
+    env.reset()
+    start = env.layout()
+    # V1's start, facing 259.19 degrees (SPEC section 3).
+    assert start["agent"][:2] == (420.0, 420.0)
+    assert start["agent"][2] == pytest.approx(259.19, abs=0.01)
+    assert [t[1:3] for t in start["targets"]] == [
+        ("Card", "normal"), ("Armor", "normal"), ("Skull", "hard"), ("Bonus", "hard")
+    ]
+    for _, _, difficulty, x, y in start["targets"]:
+        if difficulty == "hard":
+            assert math.hypot(x - 420, y - 420) >= 450
+    env.step([1])
+    env.step([2])
+    env.step([2])
+    moved = env.layout()
+    assert moved["steps"] == 3 and moved["agent"][:2] != start["agent"][:2]
+
+
 @pytest.mark.parametrize(
     "call, error, message",
     [

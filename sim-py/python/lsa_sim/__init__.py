@@ -134,6 +134,11 @@ class VectorEnv:
         green) and the path of the current episode."""
         return self._native.render(env_id, size)
 
+    def layout(self, env_id: int = 0) -> dict:
+        """Env ``env_id``'s current episode in world units (y up): ``agent`` (x, y, heading in
+        degrees), ``targets`` [(index, class, difficulty, x, y)], ``instruction``, ``steps``."""
+        return self._native.layout(env_id)
+
     def close(self) -> None:
         """Nothing to release; here for Gymnasium's interface."""
 
