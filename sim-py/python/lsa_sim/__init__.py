@@ -63,8 +63,9 @@ class VectorEnv:
     """``num_envs`` simulators of one map stepped as a batch, with automatic reset.
 
     Episode layouts and uniformly drawn instructions are deterministic per (seed, env index),
-    whatever ``num_threads``. With ``copy=False`` the observation array is the pool's own
-    buffer, overwritten by the next ``reset`` or ``step`` (faster; copy what you keep).
+    whatever ``num_threads``. Each ``reset`` and ``step`` returns a new observation array; with
+    ``copy=False`` it is the pool's one buffer instead, overwritten by the next call (copy what
+    you keep).
     """
 
     metadata = {"render_modes": ["rgb_array"], "autoreset_mode": "same-step"}
@@ -93,9 +94,15 @@ class VectorEnv:
         self._obs = np.zeros((num_envs, *OBS_SHAPE), dtype=np.uint8)
         self._env_id = np.arange(num_envs, dtype=np.int64)
 
+    def _next_buffer(self) -> np.ndarray:
+        """Where the next observations go: with ``copy``, a new array each call (the envs write
+        straight into it, so nothing is copied afterwards); without, the pool's one buffer."""
+        if self.copy:
+            return np.empty((self.num_envs, *OBS_SHAPE), dtype=np.uint8)
+        return self._obs
+
     def _observation(self, instruction: np.ndarray) -> dict:
-        obs = self._obs.copy() if self.copy else self._obs
-        return {"obs": obs, "instruction": instruction}
+        return {"obs": self._obs, "instruction": instruction}
 
     def reset(self, seed: Optional[int] = None, options: Optional[dict] = None):
         """Starts a new episode in every env; with ``seed``, replays the pool from its start."""
@@ -103,15 +110,19 @@ class VectorEnv:
             raise ValueError(f"reset takes no options, got {sorted(options)}")
         if seed is not None and not (isinstance(seed, (int, np.integer)) and seed >= 0):
             raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
-        instruction, *_ = self._native.reset(self._obs, None if seed is None else int(seed))
+        buffer = self._next_buffer()
+        instruction, *_ = self._native.reset(buffer, None if seed is None else int(seed))
+        self._obs = buffer
         return self._observation(instruction), {"env_id": self._env_id.copy()}
 
     def step(self, actions: Any):
         """Plays ``actions[i]`` (0 turn left, 1 turn right, 2 forward) in env ``i``."""
         actions = _as_index_array(actions, self.num_envs, "actions")
+        buffer = self._next_buffer()
         instruction, reward, terminated, truncated, success, target, elapsed = self._native.step(
-            actions, self._obs
+            actions, buffer
         )
+        self._obs = buffer
         info = {
             "env_id": self._env_id.copy(),
             "success": success,
