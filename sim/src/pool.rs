@@ -183,7 +183,6 @@ impl Slot {
 /// `num_envs` simulators of one map, stepped as a batch.
 pub struct Pool {
     map: MapName,
-    seed: u64,
     autoreset: bool,
     slots: Vec<Slot>,
     reports: Vec<Report>,
@@ -223,7 +222,6 @@ impl Pool {
             .collect();
         Ok(Pool {
             map: config.map,
-            seed: config.seed,
             autoreset: config.autoreset,
             slots,
             reports: vec![Report::default(); config.num_envs],
@@ -245,11 +243,6 @@ impl Pool {
     /// The map.
     pub fn map(&self) -> MapName {
         self.map
-    }
-
-    /// The seed the generators were last drawn from.
-    pub fn seed(&self) -> u64 {
-        self.seed
     }
 
     /// Env `i` (for pictures and tests).
@@ -302,7 +295,6 @@ impl Pool {
             "observation buffer"
         );
         if let Some(seed) = seed {
-            self.seed = seed;
             for (i, slot) in self.slots.iter_mut().enumerate() {
                 slot.env.reseed(seed, i as u64);
                 slot.instructions = seeded_rng(seed, INSTRUCTION_STREAM | i as u64);
