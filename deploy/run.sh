@@ -15,7 +15,7 @@ usage() {
 usage: deploy/run.sh [options]
 
   --map NAME              studio, studio-2n2h (default), maze-2n2h, studio-6n, studio-3n3h,
-                          studio-8n
+                          studio-8n; tiny-2n (2 targets, 256x256: a quick check)
   --method NAME           lsa (default), gdan, a5c, a3c, or an ablation row: uniform-sampling,
                           a5c-sampling, adaptive-sampling, a5c-querying, active-querying
   --updates N             stop after N learner updates (default 400000, the paper's L-SA
@@ -25,6 +25,8 @@ usage: deploy/run.sh [options]
   --actors-per-core K     actor processes per core
   --envs K                episodes each actor plays side by side (default 1)
   --learner-threads N     threads of the learner's matrix products (default 1)
+  --max-grad-norm N|off   clip each update's gradient to global norm N (default off; the
+                          paper's 10 makes the agent avoid targets, see docs/learning-check)
   --checkpoint-every N    learner updates between checkpoints (default 5000)
   --capacity N            goal storage capacity (default 100000)
   --warmup N              goal states before learning starts (default 1000)
@@ -52,6 +54,7 @@ ACTORS=""
 PER_CORE=2
 ENVS=1
 LEARNER_THREADS=1
+MAX_GRAD_NORM=off
 CHECKPOINT_EVERY=5000
 CAPACITY=100000
 WARMUP=1000
@@ -78,6 +81,7 @@ while [[ $# -gt 0 ]]; do
     --actors-per-core) need "$@"; count "$1" "$2"; PER_CORE="$2"; shift 2 ;;
     --envs) need "$@"; count "$1" "$2"; ENVS="$2"; shift 2 ;;
     --learner-threads) need "$@"; count "$1" "$2"; LEARNER_THREADS="$2"; shift 2 ;;
+    --max-grad-norm) need "$@"; MAX_GRAD_NORM="$2"; shift 2 ;;
     --checkpoint-every) need "$@"; count "$1" "$2"; CHECKPOINT_EVERY="$2"; shift 2 ;;
     --capacity) need "$@"; count "$1" "$2"; CAPACITY="$2"; shift 2 ;;
     --warmup) need "$@"; count "$1" "$2"; WARMUP="$2"; shift 2 ;;
@@ -138,7 +142,8 @@ done
 DAEMON_ARGS=(run --run-dir "$RUN_DIR" --prefix "$PREFIX" --map "$MAP" --method "$METHOD"
     --capacity "$CAPACITY" --warmup "$WARMUP" --seed "$SEED" --snapshot-secs "$SNAPSHOT_SECS")
 LEARNER_ARGS=(run --run-dir "$RUN_DIR" --prefix "$PREFIX" --map "$MAP" --method "$METHOD"
-    --updates "$UPDATES" --checkpoint-every "$CHECKPOINT_EVERY" --seed "$SEED")
+    --updates "$UPDATES" --checkpoint-every "$CHECKPOINT_EVERY" --seed "$SEED"
+    --max-grad-norm "$MAX_GRAD_NORM")
 [[ "$RESUME" -eq 1 ]] && LEARNER_ARGS+=(--resume)
 
 # Every value is checked before anything starts: a bad map, method or number, or a run
@@ -162,6 +167,7 @@ write_run_json() {
   "updates": $UPDATES,
   "wall_clock": "${WALL:-none}",
   "learner_threads": $LEARNER_THREADS,
+  "max_grad_norm": "$MAX_GRAD_NORM",
   "seed": $SEED,
   "prefix": "$PREFIX",
   "resumed": $([[ "$RESUME" -eq 1 ]] && echo true || echo false),

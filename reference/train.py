@@ -59,7 +59,7 @@ class Config:
     """'gdan' (A3C + SupCon on the goal storage, uniform sampling, uniform querying) or 'a3c'
     (pure A3C: no goal storage, no warm-up, no SupCon)"""
     map: str = "studio"
-    """lsa_sim map name (studio, studio-2n2h, maze-2n2h, studio-6n, studio-3n3h, studio-8n)"""
+    """lsa_sim map name (studio, studio-2n2h, maze-2n2h, studio-6n, studio-3n3h, studio-8n, tiny-2n)"""
     seed: int = 0
     """seed of torch, numpy and the training env pool"""
     updates: int = 60_000
@@ -80,8 +80,11 @@ class Config:
     """weight of the squared advantage in L_RL: value_coef * sum_t (R_t - V_t)^2"""
     lr: float = 7e-5
     """Adam learning rate (AMSGrad on)"""
-    max_grad_norm: float = 10.0
-    """clip of the global gradient norm (torch.nn.utils.clip_grad_norm_)"""
+    adam_eps: float = 1e-8
+    """Adam's epsilon, added to the square root of the second moment"""
+    max_grad_norm: float = float("inf")
+    """clip of each update's global gradient norm (torch.nn.utils.clip_grad_norm_); inf: none.
+    The paper's 10 makes the agent avoid every target (docs/learning-check/README.md)"""
 
     # --- SupCon and goal storage ------------------------------------------------------
     supcon_coef: float = 0.5
@@ -375,7 +378,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     evaluator = Evaluator(lsa_sim, cfg, n_targets)
     net = Policy(n_targets)
     params = [p for p in net.parameters() if p.requires_grad]
-    optimizer = torch.optim.Adam(params, lr=cfg.lr, amsgrad=True)
+    optimizer = torch.optim.Adam(params, lr=cfg.lr, eps=cfg.adam_eps, amsgrad=True)
     use_supcon = cfg.method == "gdan"
     storage = GoalStorage(cfg.storage_capacity, n_targets, rng) if use_supcon else None
     print(f"reference: method={cfg.method} map={cfg.map} targets={info['targets']} T={info['max_steps']} "

@@ -339,6 +339,7 @@ mod tests {
         let mut resumed = Trainer {
             policy: fresh,
             optimizer,
+            max_grad_norm: None,
         };
         step(&mut resumed);
         step(&mut original);

@@ -65,6 +65,11 @@ struct RunArgs {
     /// Episodes folded into one optimizer step.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=64))]
     episodes_per_step: u64,
+    /// Clip each optimizer step's gradient to this global norm, or `off` (the default): with
+    /// one episode per step the paper's 10 shrinks successful episodes most (see
+    /// docs/learning-check).
+    #[arg(long, default_value = "off")]
+    max_grad_norm: String,
     /// Stacks per SupCon batch.
     #[arg(long, default_value_t = 80, value_parser = clap::value_parser!(u64).range(2..=128))]
     supcon_batch: u64,
@@ -92,6 +97,19 @@ const METHODS: [&str; 9] = [
     "active-querying",
 ];
 
+/// `off`, or a positive finite number.
+fn parse_max_grad_norm(text: &str) -> Result<Option<f64>, String> {
+    if text == "off" {
+        return Ok(None);
+    }
+    match text.parse::<f64>() {
+        Ok(norm) if norm.is_finite() && norm > 0.0 => Ok(Some(norm)),
+        _ => Err(format!(
+            "--max-grad-norm takes a positive number or `off`, not `{text}`"
+        )),
+    }
+}
+
 fn learner_options(args: RunArgs) -> Result<(LearnerOptions, bool), String> {
     let map: MapName = args.map.parse().map_err(|e: UnknownMap| e.to_string())?;
     if !METHODS.contains(&args.method.as_str()) {
@@ -102,6 +120,7 @@ fn learner_options(args: RunArgs) -> Result<(LearnerOptions, bool), String> {
         ));
     }
     proto::ServiceNames::new(&args.prefix).map_err(|e| e.to_string())?;
+    let max_grad_norm = parse_max_grad_norm(&args.max_grad_norm)?;
     Ok((
         LearnerOptions {
             run_dir: args.run_dir,
@@ -110,6 +129,7 @@ fn learner_options(args: RunArgs) -> Result<(LearnerOptions, bool), String> {
             supcon: args.method != "a3c",
             supcon_batch: args.supcon_batch as usize,
             episodes_per_step: args.episodes_per_step as usize,
+            max_grad_norm,
             updates: args.updates,
             checkpoint_every: args.checkpoint_every,
             seed: args.seed,

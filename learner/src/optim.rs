@@ -9,8 +9,11 @@ use model::tensor_ops::{f32_slice, f32_slice_mut, overwrite};
 
 /// Learning rate of SPEC §4.
 pub const LEARNING_RATE: f64 = 7e-5;
-/// Global gradient-norm limit of SPEC §4.
-pub const MAX_GRAD_NORM: f64 = 10.0;
+/// The paper's global gradient-norm limit (SPEC §4). Runs clip only when asked to
+/// (`learner run --max-grad-norm 10`): clipping each episode's gradient on its own shrinks the
+/// rare successful episodes most, and on `studio` the policy then learns to avoid every target
+/// (`docs/learning-check/README.md`).
+pub const PAPER_MAX_GRAD_NORM: f64 = 10.0;
 
 /// AMSGrad's hyper-parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -332,7 +335,7 @@ mod tests {
         ];
         let norm = grad_norm(&grads).unwrap();
         assert!((norm - 13.0).abs() < 1e-12);
-        assert!((clip_coefficient(norm, MAX_GRAD_NORM) - 0.769_230_7).abs() < 1e-7);
+        assert!((clip_coefficient(norm, PAPER_MAX_GRAD_NORM) - 0.769_230_7).abs() < 1e-7);
         assert_eq!(clip_coefficient(norm, 20.0), 1.0);
     }
 

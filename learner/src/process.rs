@@ -47,6 +47,9 @@ pub struct LearnerOptions {
     pub supcon_batch: usize,
     /// Episodes folded into one optimizer step.
     pub episodes_per_step: usize,
+    /// Clip each step's gradient to this global norm (`None`, the default: no clip; the
+    /// paper's 10 with `--max-grad-norm 10`).
+    pub max_grad_norm: Option<f64>,
     /// Stop after this many updates (0: run until stopped).
     pub updates: u64,
     /// Updates between checkpoints.
@@ -79,6 +82,7 @@ pub fn starting_point(options: &LearnerOptions) -> Result<(Trainer, Counters)> {
     let device = model::runtime::training_device()?;
     let policy = Policy::new(&config, SeededInit::var_builder(options.seed, &device))?;
     let mut trainer = Trainer::new(policy, AmsGradConfig::default());
+    trainer.max_grad_norm = options.max_grad_norm;
     let existing = latest_checkpoint(&options.run_dir).with_context(|| {
         format!(
             "cannot list the checkpoints of {}",

@@ -1,10 +1,10 @@
 //! One optimizer step: the A3C loss of one or more episodes plus η·SupCon on a batch of goal
-//! states, back-propagated, clipped to a global norm, and applied with AMSGrad.
+//! states, back-propagated, optionally clipped to a global norm, and applied with AMSGrad.
 
 use candle_core::{Result, Tensor};
 
 use crate::loss::{ENTROPY_BETA, GAMMA, SUPCON_ETA, SUPCON_TEMPERATURE, a3c_loss, supcon_loss};
-use crate::optim::{AmsGrad, AmsGradConfig, MAX_GRAD_NORM, clip_coefficient, grad_norm};
+use crate::optim::{AmsGrad, AmsGradConfig, clip_coefficient, grad_norm};
 use model::{LstmState, Policy};
 
 /// One episode as the learner trains on it.
@@ -53,6 +53,8 @@ pub struct Trainer {
     pub policy: Policy,
     /// Its optimiser, one state per parameter in [`Policy::params`] order.
     pub optimizer: AmsGrad,
+    /// Scale each step's gradient down to this global norm when above it; `None`: no clip.
+    pub max_grad_norm: Option<f64>,
 }
 
 fn scalar(t: &Tensor) -> Result<f64> {
@@ -60,7 +62,7 @@ fn scalar(t: &Tensor) -> Result<f64> {
 }
 
 impl Trainer {
-    /// A trainer with a fresh optimiser.
+    /// A trainer with a fresh optimiser and no gradient clipping.
     pub fn new(policy: Policy, config: AmsGradConfig) -> Trainer {
         let sizes: Vec<usize> = policy
             .params()
@@ -70,6 +72,7 @@ impl Trainer {
         Trainer {
             policy,
             optimizer: AmsGrad::new(sizes, config),
+            max_grad_norm: None,
         }
     }
 
@@ -137,8 +140,8 @@ impl Trainer {
         Ok((grads, stats))
     }
 
-    /// One optimizer step on `episodes` and, if given, a SupCon batch; gradients are clipped
-    /// to a global norm of [`MAX_GRAD_NORM`].
+    /// One optimizer step on `episodes` and, if given, a SupCon batch; with `max_grad_norm`
+    /// set, the gradient is first scaled down to that global norm.
     pub fn update(
         &mut self,
         episodes: &[Episode],
@@ -152,7 +155,9 @@ impl Trainer {
             .iter()
             .map(|(_, t)| t.clone())
             .collect();
-        let scale = clip_coefficient(stats.grad_norm, MAX_GRAD_NORM);
+        let scale = self
+            .max_grad_norm
+            .map_or(1.0, |max| clip_coefficient(stats.grad_norm, max));
         self.optimizer.step(&params, &grads, scale)?;
         Ok(stats)
     }
@@ -251,6 +256,44 @@ mod tests {
         assert!(first.supcon.unwrap() > 1.5, "{first:?}");
         assert!(supcon < 3f64.ln() + 0.05, "{first:?} → {last:?}");
         assert_eq!(trainer.optimizer.steps(), 201);
+    }
+
+    /// Two steps on different episodes (Adam's first step is nearly sign-like, so a clip only
+    /// shows in how later steps weigh against earlier ones).
+    fn two_steps(max_grad_norm: Option<f64>) -> (Vec<u32>, f64) {
+        let mut trainer = Trainer::new(policy(7), AmsGradConfig::default());
+        trainer.max_grad_norm = max_grad_norm;
+        let batch = Batch::new();
+        let timeout = [-0.01f32; 5];
+        let failed = Episode {
+            rewards: &timeout,
+            ..batch.episode()
+        };
+        trainer.update(&[failed], None).unwrap();
+        let stats = trainer.update(&[batch.episode()], None).unwrap();
+        let bits = trainer
+            .policy
+            .export_flat()
+            .unwrap()
+            .iter()
+            .map(|v| v.to_bits())
+            .collect();
+        (bits, stats.grad_norm)
+    }
+
+    #[test]
+    fn a_clip_changes_the_step_only_where_it_binds() {
+        let (unclipped, norm) = two_steps(None);
+        assert!(
+            norm > 1.0,
+            "the successful episode's gradient norm is {norm}"
+        );
+        assert_eq!(
+            two_steps(Some(1e6)).0,
+            unclipped,
+            "a clip far above the norm"
+        );
+        assert_ne!(two_steps(Some(0.1)).0, unclipped, "a clip below the norm");
     }
 
     #[test]
