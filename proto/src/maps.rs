@@ -1,4 +1,5 @@
-//! Target classes, the paper's six maps, and what an instruction index means on each.
+//! Target classes, the paper's six maps (and one small check map), and what an instruction
+//! index means on each.
 //!
 //! An instruction is an index into [`MapName::targets`]; actors, the daemon and the learner all
 //! read it through this table, so a label in the goal storage and an instruction given to an
@@ -142,7 +143,9 @@ const STUDIO_8N: [TargetSpec; 8] = [
     normal(C::ChainGun),
 ];
 
-/// The paper's six maps.
+const TINY_2N: [TargetSpec; 2] = [normal(C::Card), normal(C::Armor)];
+
+/// The paper's six maps, and `tiny-2n`, a small room any working learner masters quickly.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub enum MapName {
     /// 4 normal targets in the authors' V1 room.
@@ -163,17 +166,22 @@ pub enum MapName {
     /// 8 normal targets in a 1000×1000 room.
     #[serde(rename = "studio-8n")]
     Studio8N,
+    /// Not the paper's: 2 normal targets in a 256×256 room with a 12-step limit. A learner
+    /// that works must master it within a few thousand updates (`tests/learns.rs`).
+    #[serde(rename = "tiny-2n")]
+    Tiny2N,
 }
 
 impl MapName {
-    /// All maps, in the paper's order.
-    pub const ALL: [MapName; 6] = [
+    /// All maps: the paper's, in its order, then `tiny-2n`.
+    pub const ALL: [MapName; 7] = [
         MapName::Studio,
         MapName::Studio2N2H,
         MapName::Maze2N2H,
         MapName::Studio6N,
         MapName::Studio3N3H,
         MapName::Studio8N,
+        MapName::Tiny2N,
     ];
 
     /// The command-line name, e.g. `studio-2n2h`.
@@ -185,6 +193,7 @@ impl MapName {
             MapName::Studio6N => "studio-6n",
             MapName::Studio3N3H => "studio-3n3h",
             MapName::Studio8N => "studio-8n",
+            MapName::Tiny2N => "tiny-2n",
         }
     }
 
@@ -196,16 +205,18 @@ impl MapName {
             MapName::Studio6N => &STUDIO_6N,
             MapName::Studio3N3H => &STUDIO_3N3H,
             MapName::Studio8N => &STUDIO_8N,
+            MapName::Tiny2N => &TINY_2N,
         }
     }
 
-    /// The time limit T, in agent steps (paper, appendix).
+    /// The time limit T, in agent steps (paper, appendix; `tiny-2n`'s is ours).
     pub fn max_steps(self) -> usize {
         match self {
             MapName::Studio => 25,
             MapName::Studio2N2H => 20,
             MapName::Maze2N2H => 30,
             MapName::Studio6N | MapName::Studio3N3H | MapName::Studio8N => 23,
+            MapName::Tiny2N => 12,
         }
     }
 }
@@ -219,7 +230,7 @@ impl fmt::Display for MapName {
 /// An unknown map name, with the list of known ones in its message.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error(
-    "unknown map `{0}` (known maps: studio, studio-2n2h, maze-2n2h, studio-6n, studio-3n3h, studio-8n)"
+    "unknown map `{0}` (known maps: studio, studio-2n2h, maze-2n2h, studio-6n, studio-3n3h, studio-8n, tiny-2n)"
 )]
 pub struct UnknownMap(pub String);
 
@@ -275,5 +286,6 @@ mod tests {
         assert_eq!(hard(MapName::Studio6N), 0);
         assert_eq!(hard(MapName::Studio3N3H), 3);
         assert_eq!(hard(MapName::Studio8N), 0);
+        assert_eq!(hard(MapName::Tiny2N), 0);
     }
 }

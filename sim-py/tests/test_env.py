@@ -54,7 +54,7 @@ def test_shapes_dtypes_and_spaces():
     assert env.target_difficulties == ["normal", "normal", "hard", "hard"]
     assert env.max_steps == 20
     assert lsa_sim.maps() == [
-        "studio", "studio-2n2h", "maze-2n2h", "studio-6n", "studio-3n3h", "studio-8n"
+        "studio", "studio-2n2h", "maze-2n2h", "studio-6n", "studio-3n3h", "studio-8n", "tiny-2n"
     ]
 
 

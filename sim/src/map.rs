@@ -1,4 +1,4 @@
-//! The geometry of the six maps: rooms, the maze, the start, and the spawn rules' constants.
+//! The geometry of the maps: rooms, the maze, the start, and the spawn rules' constants.
 //!
 //! Units are Doom map units. Studio and Studio-2N2H are the authors' public `V1` room read
 //! from its WAD (SPEC §3): inner walls at 48 and 816 on both axes, floor to ceiling 128, start
@@ -17,6 +17,9 @@
 //!
 //! So the corners, where hard targets spawn (≥ 450 from the start), lie a long way round.
 //! `actor render --map maze-2n2h --out DIR` draws it in `top_down.png`.
+//!
+//! `tiny-2n` (not the paper's) is a 256×256 room, inner walls at 48 and 304, start at its centre
+//! with the V1 heading: both targets are at most about 180 units away.
 
 use nalgebra::Point2;
 use proto::MapName;
@@ -112,6 +115,7 @@ impl MapGeometry {
             MapName::Studio6N | MapName::Studio3N3H | MapName::Studio8N => {
                 (48.0, 1048.0, Point2::new(548.0, 548.0))
             }
+            MapName::Tiny2N => (48.0, 304.0, Point2::new(176.0, 176.0)),
         };
         let mut walls = vec![
             Wall::new(lo, lo, hi, lo, true),

@@ -191,3 +191,46 @@ impl Drop for Scratch {
         let _ = std::fs::remove_dir_all(&self.0);
     }
 }
+
+/// `deploy/run.sh`.
+pub fn run_script_path() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/run.sh")
+}
+
+/// The directory holding the built `actor`, `learner` and `storage-daemon`, for `--bin-dir`.
+pub fn bin_dir() -> String {
+    let actor = binary("actor");
+    binary("learner");
+    binary("storage-daemon");
+    actor.parent().unwrap().to_str().unwrap().to_string()
+}
+
+/// Runs `deploy/run.sh` with `args` to its end.
+pub fn run_script(args: &[&str]) -> Output {
+    Command::new("bash")
+        .arg(run_script_path())
+        .args(args)
+        .stdin(Stdio::null())
+        .output()
+        .expect("start run.sh")
+}
+
+/// The rows of the CSV file `path` after its header, split at commas (none if it is missing).
+pub fn csv_rows(path: &Path) -> Vec<Vec<String>> {
+    std::fs::read_to_string(path)
+        .unwrap_or_default()
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(str::to_string).collect())
+        .collect()
+}
+
+/// The index of column `name` in the CSV file `path`.
+pub fn csv_column(path: &Path, name: &str) -> usize {
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    let header = text.lines().next().unwrap_or_default();
+    header
+        .split(',')
+        .position(|c| c == name)
+        .unwrap_or_else(|| panic!("no column {name} in {}: {header}", path.display()))
+}

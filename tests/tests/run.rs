@@ -1,23 +1,15 @@
 //! `deploy/run.sh` end to end: the real daemon, learner, actors and evaluator on a fresh prefix.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+use std::process::Command;
 use std::time::Duration;
 
-use tests::{Process, Scratch, assert_one_line_error, binary, unique_prefix, wait_for};
+use tests::{
+    Process, Scratch, assert_one_line_error, bin_dir, binary, csv_column, csv_rows, run_script,
+    run_script_path, unique_prefix, wait_for,
+};
 
 const LONG: Duration = Duration::from_secs(300);
-
-fn script() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/run.sh")
-}
-
-fn bin_dir() -> String {
-    let actor = binary("actor");
-    binary("learner");
-    binary("storage-daemon");
-    actor.parent().unwrap().to_str().unwrap().to_string()
-}
 
 /// A small run: 3 actors, a storage of 2,000 with a warm-up of 100, checkpoints every 50
 /// updates, 20 evaluation episodes each, a snapshot every 2 s.
@@ -46,15 +38,6 @@ fn small_run<'a>(bin: &'a str, dir: &'a str, prefix: &'a str, updates: &'a str) 
     ]
 }
 
-fn run_script(args: &[&str]) -> Output {
-    Command::new("bash")
-        .arg(script())
-        .args(args)
-        .stdin(Stdio::null())
-        .output()
-        .expect("start run.sh")
-}
-
 fn shm_files(prefix: &str) -> usize {
     let stem = format!("lsa_{prefix}_");
     std::fs::read_dir("/dev/shm")
@@ -64,25 +47,6 @@ fn shm_files(prefix: &str) -> usize {
                 .count()
         })
         .unwrap_or(0)
-}
-
-fn csv_rows(path: &Path) -> Vec<Vec<String>> {
-    std::fs::read_to_string(path)
-        .unwrap_or_default()
-        .lines()
-        .skip(1)
-        .map(|l| l.split(',').map(str::to_string).collect())
-        .collect()
-}
-
-/// The index of column `name` in the CSV file `path`.
-fn csv_column(path: &Path, name: &str) -> usize {
-    let text = std::fs::read_to_string(path).unwrap_or_default();
-    let header = text.lines().next().unwrap_or_default();
-    header
-        .split(',')
-        .position(|c| c == name)
-        .unwrap_or_else(|| panic!("no column {name} in {}: {header}", path.display()))
 }
 
 #[test]
@@ -270,7 +234,7 @@ impl Background {
         let prefix = unique_prefix(tag);
         let dir = scratch.path().join("run");
         let bin = bin_dir();
-        let script_path = script();
+        let script_path = run_script_path();
         let mut all = vec![script_path.to_str().unwrap()];
         all.extend(small_run(&bin, dir.to_str().unwrap(), &prefix, updates));
         all.extend(extra);
