@@ -1,11 +1,13 @@
-"""One figure of the Rust learner's run and the reference's, per update, and a table.
+"""Learning curves of Rust learner runs and reference runs in one figure, per update, and a table.
 
-    python reference/compare.py --rust runs/R --reference reference/runs/P \
+    python reference/compare.py --run rust "Rust, clip 10" runs/R \
+        --run reference "reference, clip 10" reference/runs/P \
         --out docs/learning-check/studio-a3c-seed1.png [--title TEXT]
 
-Reads the Rust run directory's `eval.csv` (greedy success per checkpoint) and `learner.csv`
-(per-step entropy, training success) and the reference run's `eval.csv` and `train.csv`, draws
-the three side by side against learner updates, and prints the evaluations as a markdown table.
+`--run KIND LABEL DIR` (repeatable): KIND `rust` reads the run directory's `eval.csv` (greedy
+success per checkpoint) and `learner.csv` (per-step entropy, training success); KIND `reference`
+reads the reference run's `eval.csv` and `train.csv`. Draws the three side by side against
+learner updates and prints the evaluations as a markdown table, one column per run.
 """
 
 import argparse
@@ -42,36 +44,45 @@ def smooth(xs, ys, window):
     return xs, out
 
 
+# Column names of each kind of run: greedy success, per-step entropy, training success, smoothing.
+KINDS = {
+    "rust": ("learner.csv", "success_rate", "entropy_per_step", "training_success", 20),
+    "reference": ("train.csv", "overall_success", "entropy", "train_success", 10),
+}
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--rust", type=Path, required=True, help="the Rust run directory")
-    parser.add_argument("--reference", type=Path, required=True, help="the reference run directory")
+    parser.add_argument("--run", nargs=3, action="append", required=True, metavar=("KIND", "LABEL", "DIR"),
+                        help="a run to draw: KIND is rust or reference")
     parser.add_argument("--out", type=Path, required=True, help="the PNG to write")
     parser.add_argument("--title", default="")
     args = parser.parse_args()
 
-    rust_eval = read(args.rust / "eval.csv")
-    rust_train = read(args.rust / "learner.csv")
-    ref_eval = read(args.reference / "eval.csv")
-    ref_train = read(args.reference / "train.csv")
+    runs = []
+    for kind, label, directory in args.run:
+        if kind not in KINDS:
+            parser.error(f"--run KIND must be rust or reference, got {kind!r}")
+        train_file, success, entropy, training, window = KINDS[kind]
+        directory = Path(directory)
+        evals = read(directory / "eval.csv")
+        train = read(directory / train_file)
+        runs.append((label, kind, column(evals, "updates", success),
+                     column(train, "updates", entropy), smooth(*column(train, "updates", training), window)))
 
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
-    ax = axes[0]
-    ax.plot(*column(rust_eval, "updates", "success_rate"), "o-", label="Rust learner (candle)")
-    ax.plot(*column(ref_eval, "updates", "overall_success"), "s-", label="PyTorch reference")
-    ax.set_title("greedy success, 500 episodes")
-    ax.set_ylabel("success rate")
-    ax = axes[1]
-    ax.plot(*column(rust_train, "updates", "entropy_per_step"), label="Rust learner (candle)")
-    ax.plot(*column(ref_train, "updates", "entropy"), label="PyTorch reference")
-    ax.axhline(1.0986, color="grey", linestyle=":", label="ln 3 (uniform)")
-    ax.set_title("policy entropy per agent step")
-    ax.set_ylabel("nats")
-    ax = axes[2]
-    ax.plot(*smooth(*column(rust_train, "updates", "training_success"), 20), label="Rust learner (candle)")
-    ax.plot(*smooth(*column(ref_train, "updates", "train_success"), 10), label="PyTorch reference")
-    ax.set_title("training success (sampled actions), smoothed")
-    ax.set_ylabel("success rate")
+    for label, kind, greedy, entropy, training in runs:
+        marker = "o-" if kind == "rust" else "s--"
+        axes[0].plot(*greedy, marker, markersize=3, label=label)
+        axes[1].plot(*entropy, label=label)
+        axes[2].plot(*training, label=label)
+    axes[0].set_title("greedy success, 500 episodes")
+    axes[0].set_ylabel("success rate")
+    axes[1].axhline(1.0986, color="grey", linestyle=":", label="ln 3 (uniform)")
+    axes[1].set_title("policy entropy per agent step")
+    axes[1].set_ylabel("nats")
+    axes[2].set_title("training success (sampled actions), smoothed")
+    axes[2].set_ylabel("success rate")
     for ax in axes:
         ax.set_xlabel("learner updates (episodes)")
         ax.grid(alpha=0.3)
@@ -82,14 +93,13 @@ def main():
     args.out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(args.out, dpi=100)
 
-    ref_by_updates = {int(float(r["updates"])): r for r in ref_eval}
-    print("| updates | Rust greedy success | reference greedy success |")
-    print("|---|---|---|")
-    for r in rust_eval:
-        u = int(float(r["updates"]))
-        other = ref_by_updates.get(u)
-        theirs = f"{float(other['overall_success']):.1%}" if other else ""
-        print(f"| {u:,} | {float(r['success_rate']):.1%} | {theirs} |")
+    by_run = [{int(u): y for u, y in zip(*greedy)} for _, _, greedy, _, _ in runs]
+    every = sorted(set().union(*by_run))
+    print("| updates | " + " | ".join(label for label, *_ in runs) + " |")
+    print("|---" * (len(runs) + 1) + "|")
+    for u in every:
+        cells = [f"{table[u]:.1%}" if u in table else "" for table in by_run]
+        print(f"| {u:,} | " + " | ".join(cells) + " |")
     print(f"wrote {args.out}")
 
 
