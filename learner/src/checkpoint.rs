@@ -5,7 +5,9 @@
 //! Tensor names: each parameter under its [`Policy::params`] name, its moments under
 //! `amsgrad.m.<name>`, `amsgrad.v.<name>` and `amsgrad.v_max.<name>`. Metadata: `format`,
 //! `map`, `updates`, `episodes`, `weights_version`, `optimizer_steps`, `lr`, `beta1`, `beta2`,
-//! `eps`.
+//! `eps`, and `crc32`: the CRC-32 of every tensor's name and bytes in name order, so a flipped
+//! byte anywhere in the data is refused rather than trained on. Files of the previous format
+//! (`lsa-learner-1`, no checksum) are still read.
 
 use std::collections::HashMap;
 use std::fs::File;
@@ -19,7 +21,22 @@ use model::Policy;
 use model::tensor_ops::overwrite;
 
 /// The `format` metadata value of this layout.
-pub const FORMAT: &str = "lsa-learner-1";
+pub const FORMAT: &str = "lsa-learner-2";
+/// The format before checksums; read without one.
+const FORMAT_WITHOUT_CHECKSUM: &str = "lsa-learner-1";
+
+/// The CRC-32 of `(name, bytes)` pairs taken in name order, as 8 hex digits.
+fn checksum<'a>(tensors: impl IntoIterator<Item = (&'a str, &'a [u8])>) -> String {
+    let mut sorted: Vec<(&str, &[u8])> = tensors.into_iter().collect();
+    sorted.sort_unstable_by_key(|(name, _)| *name);
+    let mut hasher = crc32fast::Hasher::new();
+    for (name, bytes) in sorted {
+        hasher.update(name.as_bytes());
+        hasher.update(&(bytes.len() as u64).to_le_bytes());
+        hasher.update(bytes);
+    }
+    format!("{:08x}", hasher.finalize())
+}
 
 /// The learner's counters saved with a checkpoint.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -124,6 +141,14 @@ pub fn save(
         ("beta1", config.beta1.to_string()),
         ("beta2", config.beta2.to_string()),
         ("eps", config.eps.to_string()),
+        (
+            "crc32",
+            checksum(
+                tensors
+                    .iter()
+                    .map(|(name, _, bytes)| (name.as_str(), bytes.as_slice())),
+            ),
+        ),
     ]
     .into_iter()
     .map(|(k, v)| (k.to_string(), v))
@@ -183,7 +208,19 @@ pub fn load(
             .ok_or_else(|| corrupt(format!("no `{key}` in the metadata")))
     };
     let format = field("format")?;
-    if format != FORMAT {
+    if format == FORMAT {
+        let expected = field("crc32")?;
+        let found = checksum(
+            file.tensors()
+                .iter()
+                .map(|(name, view)| (name.as_str(), view.data())),
+        );
+        if &found != expected {
+            return Err(corrupt(format!(
+                "its tensors' checksum is {found}, the file says {expected} (damaged data)"
+            )));
+        }
+    } else if format != FORMAT_WITHOUT_CHECKSUM {
         return Err(corrupt(format!("format {format}, expected {FORMAT}")));
     }
     let found_map = field("map")?;
@@ -354,6 +391,45 @@ mod tests {
         assert!(text.contains(needle), "{text}");
     }
 
+    /// A file of the format before checksums (rewritten here from a saved one: same tensors,
+    /// the old `format`, no `crc32`) loads as before.
+    #[test]
+    fn a_checkpoint_without_a_checksum_still_loads() {
+        let dir = Dir::new("old-format");
+        let path = dir.0.join("learner.safetensors");
+        let trainer = trained(6, 1);
+        let counters = Counters {
+            updates: 1,
+            episodes: 1,
+            weights_version: 1,
+        };
+        save(
+            &path,
+            &trainer.policy,
+            &trainer.optimizer,
+            &counters,
+            "studio",
+        )
+        .unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        let (_, header) = SafeTensors::read_metadata(&bytes).unwrap();
+        let mut metadata = header.metadata().clone().unwrap();
+        assert!(metadata.remove("crc32").is_some());
+        metadata.insert("format".into(), FORMAT_WITHOUT_CHECKSUM.into());
+        let file = SafeTensors::deserialize(&bytes).unwrap();
+        let old = safetensors::serialize(file.tensors(), Some(metadata)).unwrap();
+        std::fs::write(&path, old).unwrap();
+
+        let target = policy(7);
+        let (optimizer, loaded) = load(&path, &target, "studio").unwrap();
+        assert_eq!(loaded, counters);
+        assert_eq!(optimizer, trainer.optimizer);
+        assert_eq!(
+            target.export_flat().unwrap(),
+            trainer.policy.export_flat().unwrap()
+        );
+    }
+
     #[test]
     fn unusable_checkpoints_are_one_line_errors_naming_the_file() {
         let dir = Dir::new("errors");
@@ -392,6 +468,16 @@ mod tests {
         std::fs::write(&path, b"not a checkpoint").unwrap();
         let garbage = load(&path, &target, "studio").unwrap_err();
         one_line(&garbage, &path, "corrupt");
+
+        // One bit flipped in the last tensor's data (the header is at the front): the file
+        // still parses, the checksum refuses it.
+        std::fs::write(&path, &bytes).unwrap();
+        let mut flipped = bytes.clone();
+        let last = flipped.len() - 3;
+        flipped[last] ^= 0x10;
+        std::fs::write(&path, &flipped).unwrap();
+        let damaged = load(&path, &target, "studio").unwrap_err();
+        one_line(&damaged, &path, "checksum");
 
         assert_eq!(
             target.export_flat().unwrap(),

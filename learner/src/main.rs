@@ -153,7 +153,8 @@ fn run(args: RunArgs) -> ExitCode {
         .with_writer(std::io::stdout)
         .init();
     let outcome = if check {
-        process::starting_point(&options).map(|_| println!("learner: configuration ok"))
+        process::starting_point(&options, process::Damaged::Leave)
+            .map(|_| println!("learner: configuration ok"))
     } else {
         process::run(options)
     };

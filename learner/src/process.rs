@@ -74,10 +74,19 @@ pub const CSV_HEADER: &str = "unix_time,updates,episodes,weights_version,episode
 const REPORT_EVERY: Duration = Duration::from_secs(5);
 const SUPCON_TIMEOUT: Duration = Duration::from_secs(2);
 
-/// The trainer and counters a run starts from: fresh, or its newest checkpoint with `resume`.
-/// Refuses to overwrite a run that has checkpoints without `resume`, and to resume one that
-/// has none.
-pub fn starting_point(options: &LearnerOptions) -> Result<(Trainer, Counters)> {
+/// Whether [`starting_point`] may change the run directory: a `--check` only looks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Damaged {
+    /// Rename a damaged checkpoint to `<name>.damaged` before trying the one before it.
+    MoveAside,
+    /// Leave it where it is and try the one before it.
+    Leave,
+}
+
+/// The trainer and counters a run starts from: fresh, or its newest good checkpoint with
+/// `resume`. Refuses to overwrite a run that has checkpoints without `resume`, and to resume
+/// one that has none.
+pub fn starting_point(options: &LearnerOptions, damaged: Damaged) -> Result<(Trainer, Counters)> {
     let config = ModelConfig::paper(options.map.targets().len());
     let device = model::runtime::training_device()?;
     let policy = Policy::new(&config, SeededInit::var_builder(options.seed, &device))?;
@@ -101,18 +110,63 @@ pub fn starting_point(options: &LearnerOptions) -> Result<(Trainer, Counters)> {
             options.run_dir.display()
         ),
         (None, false) => Ok((trainer, Counters::default())),
-        (Some((_, path)), true) => {
-            let (optimizer, counters) =
-                checkpoint::load(&path, &trainer.policy, options.map.as_str())?;
+        (Some(_), true) => {
+            let (optimizer, counters) = resume_from_newest_good(options, &trainer.policy, damaged)?;
             trainer.optimizer = optimizer;
-            info!(
-                "resumed from {} ({} updates, weights version {})",
-                path.display(),
-                counters.updates,
-                counters.weights_version
-            );
             Ok((trainer, counters))
         }
+    }
+}
+
+/// Loads the newest checkpoint that reads back whole. A damaged one (bad checksum, truncated)
+/// is skipped with a warning, and with [`Damaged::MoveAside`] renamed to `<name>.damaged`
+/// (kept for a look, out of every listing); a checkpoint of another map or network stops the
+/// resume.
+fn resume_from_newest_good(
+    options: &LearnerOptions,
+    policy: &Policy,
+    damaged: Damaged,
+) -> Result<(crate::optim::AmsGrad, Counters)> {
+    let mut checkpoints = list_checkpoints(&options.run_dir)?;
+    let mut newest_error = None;
+    while let Some((_, path)) = checkpoints.pop() {
+        match checkpoint::load(&path, policy, options.map.as_str()) {
+            Ok((optimizer, counters)) => {
+                info!(
+                    "resumed from {} ({} updates, weights version {})",
+                    path.display(),
+                    counters.updates,
+                    counters.weights_version
+                );
+                return Ok((optimizer, counters));
+            }
+            Err(e @ checkpoint::CheckpointError::Corrupt { .. }) => {
+                if damaged == Damaged::MoveAside {
+                    let mut aside = path.clone().into_os_string();
+                    aside.push(".damaged");
+                    std::fs::rename(&path, &aside)
+                        .with_context(|| format!("cannot move {} aside", path.display()))?;
+                    warn!(
+                        "{e}; moved it to {} and trying the checkpoint before it",
+                        Path::new(&aside).display()
+                    );
+                } else {
+                    warn!("{e}; a run would resume from the checkpoint before it");
+                }
+                newest_error.get_or_insert(e);
+            }
+            Err(e) => return Err(e.into()),
+        }
+    }
+    match newest_error {
+        Some(e) => bail!(
+            "cannot resume {}: none of its checkpoints is readable (the newest: {e})",
+            options.run_dir.display()
+        ),
+        None => bail!(
+            "cannot resume {}: it holds no checkpoint",
+            options.run_dir.display()
+        ),
     }
 }
 
@@ -225,7 +279,7 @@ fn open_csv(path: &Path, resume: bool) -> Result<BufWriter<File>> {
 pub fn run(options: LearnerOptions) -> Result<()> {
     std::fs::create_dir_all(&options.run_dir)
         .with_context(|| format!("cannot create {}", options.run_dir.display()))?;
-    let (mut trainer, mut counters) = starting_point(&options)?;
+    let (mut trainer, mut counters) = starting_point(&options, Damaged::MoveAside)?;
     std::fs::write(
         options.run_dir.join(CONFIG_FILE),
         serde_json::to_string_pretty(&options)? + "\n",

@@ -246,6 +246,81 @@ fn after_kill_9_the_learner_resumes_from_its_last_checkpoint() {
     proto::services::remove_stale_files(&prefix).unwrap();
 }
 
+/// A flipped byte in the newest checkpoint's tensors: `actor eval` refuses it in one line
+/// naming it, `--check` leaves it in place, and `--resume` moves it aside, says so and goes on
+/// from the checkpoint before it.
+#[test]
+fn a_damaged_newest_checkpoint_is_refused_and_resume_falls_back() {
+    let scratch = Scratch::new("learner-damaged");
+    let prefix = unique_prefix("learner-damaged");
+    let dir = scratch.path().join("run");
+    let dir_s = dir.to_str().unwrap();
+    let mut learner = Process::start(
+        "learner",
+        &learner_args(dir_s, &prefix, "6"),
+        &scratch.path().join("a.log"),
+    );
+    let actor = Actor::open(&prefix);
+    actor.weights_at_least(1);
+    for episode in 0..6 {
+        actor.send(PROTOCOL_VERSION, episode);
+    }
+    // Read the last weights, so the next ones come from the resumed learner.
+    assert_eq!(actor.weights_at_least(7).0.learner_updates, 6);
+    assert!(learner.wait_timeout(LONG).expect("stops at 6").success());
+    let newest = checkpoint_path(&dir, 6);
+    let mut bytes = std::fs::read(&newest).unwrap();
+    let at = bytes.len() - 5;
+    bytes[at] ^= 0x01;
+    std::fs::write(&newest, &bytes).unwrap();
+
+    let newest_s = newest.to_str().unwrap();
+    let eval = run(
+        "actor",
+        &[
+            "eval",
+            "--run-dir",
+            dir_s,
+            "--checkpoint",
+            newest_s,
+            "--episodes",
+            "1",
+        ],
+    );
+    assert_one_line_error(&eval, 1, "checksum", "actor eval of a damaged checkpoint");
+    assert!(
+        String::from_utf8_lossy(&eval.stderr).contains("checkpoint-0000000006"),
+        "the error names the file"
+    );
+
+    let mut args = learner_args(dir_s, &prefix, "0");
+    args.push("--resume");
+    let mut check = args.clone();
+    check.push("--check");
+    assert!(run("learner", &check).status.success());
+    assert!(newest.exists(), "--check moved the damaged checkpoint");
+
+    let resumed = Process::start("learner", &args, &scratch.path().join("b.log"));
+    wait_for("the resumed learner", LONG, || {
+        resumed.log().contains("resumed from").then_some(())
+    });
+    let log = resumed.log();
+    assert!(
+        log.contains("checksum") && log.contains("checkpoint-0000000006.safetensors.damaged"),
+        "{log}"
+    );
+    assert!(
+        log.contains("resumed from") && log.contains("checkpoint-0000000003"),
+        "{log}"
+    );
+    assert!(!newest.exists());
+    let (header, _) = actor.weights_at_least(4);
+    assert_eq!(header.learner_updates, 3);
+    assert!(resumed.signal_and_wait(libc::SIGTERM).success());
+    drop(actor);
+    proto::services::remove_stale_files(&prefix).unwrap();
+}
+
 #[test]
 fn bad_options_and_a_missing_checkpoint_are_one_line() {
     let scratch = Scratch::new("learner-bad");
