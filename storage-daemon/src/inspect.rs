@@ -1,5 +1,6 @@
 //! `storage-daemon inspect RUN_DIR`: what a run's snapshot holds, read without a daemon.
 
+use std::fmt::Write;
 use std::path::Path;
 
 use anyhow::{Context, Result, bail};
@@ -72,23 +73,25 @@ pub fn to_json(state: &State) -> serde_json::Value {
 }
 
 /// Prints the snapshot of `run_dir` as a table or as JSON.
-pub fn print(run_dir: &Path, json: bool) -> Result<()> {
+pub fn render(run_dir: &Path, json: bool) -> Result<String> {
     let state = load(run_dir)?;
     if json {
-        println!("{}", serde_json::to_string_pretty(&to_json(&state))?);
-        return Ok(());
+        return Ok(serde_json::to_string_pretty(&to_json(&state))? + "\n");
     }
+    let mut out = String::new();
     let config = state.config();
     let targets = config.map.targets();
-    println!(
+    writeln!(
+        out,
         "{}: map {}, method {} (sampling {}, querying {})",
         run_dir.display(),
         config.map,
         config.method,
         config.sampling,
         config.querying
-    );
-    println!(
+    )?;
+    writeln!(
+        out,
         "{} of {} goal states ({} ever inserted){}, {} learner updates seen, focus {}",
         state.storage().len(),
         config.capacity,
@@ -100,8 +103,9 @@ pub fn print(run_dir: &Path, json: bool) -> Result<()> {
         },
         state.learner_updates(),
         state.focus().map_or("none", |f| targets[f].class.name())
-    );
-    println!(
+    )?;
+    writeln!(
+        out,
         "{:<8} {:>6} {:>8} {:>7} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8}",
         "target",
         "kind",
@@ -113,10 +117,11 @@ pub fn print(run_dir: &Path, json: bool) -> Result<()> {
         "querying",
         "richness",
         "success"
-    );
+    )?;
     let totals = state.storage().totals();
     for r in state.report() {
-        println!(
+        writeln!(
+            out,
             "{:<8} {:>6} {:>8} {:>6.1}% {:>9} {:>9} {:>7.1}% {:>7.1}% {:>8.2e} {:>7.1}%",
             targets[r.target].class.name(),
             targets[r.target].difficulty.name(),
@@ -128,7 +133,7 @@ pub fn print(run_dir: &Path, json: bool) -> Result<()> {
             100.0 * r.querying_ratio,
             r.richness,
             100.0 * r.success_rate
-        );
+        )?;
     }
-    Ok(())
+    Ok(out)
 }

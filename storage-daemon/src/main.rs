@@ -155,7 +155,9 @@ fn main() -> ExitCode {
             }
             Ok(config) => run(args, config),
         },
-        Command::Inspect { run_dir, json } => inspect::print(&run_dir, json),
+        Command::Inspect { run_dir, json } => {
+            inspect::render(&run_dir, json).and_then(|text| Ok(proto::usage::print_report(&text)?))
+        }
         Command::Plot { run_dir } => storage_daemon::figures::draw_all(&run_dir).map(|files| {
             for f in files {
                 println!("{}", f.display());

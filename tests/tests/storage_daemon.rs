@@ -246,6 +246,22 @@ fn the_daemon_serves_its_rules_over_iceoryx2_and_comes_back_after_kill_9() {
     // SIGTERM writes a final snapshot; inspect shows the counts behind every ratio.
     assert!(daemon.signal_and_wait(libc::SIGTERM).success());
     let j = inspect_json().expect("inspect after SIGTERM");
+
+    // A reader that has already gone (`inspect --json | head` once head has exited) is not an
+    // error: no panic, exit status 0.
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    let closed = std::process::Command::new(tests::binary("storage-daemon"))
+        .args(["inspect", dir_s, "--json"])
+        .stdout(writer)
+        .output()
+        .unwrap();
+    assert!(
+        closed.status.success() && closed.stderr.is_empty(),
+        "{:?}: {}",
+        closed.status,
+        String::from_utf8_lossy(&closed.stderr)
+    );
     let targets = j["targets"].as_array().unwrap();
     let col = |key: &str| {
         targets
