@@ -2,7 +2,7 @@
 
     python reference/compare.py --run rust "Rust, clip 10" runs/R \
         --run reference "reference, clip 10" reference/runs/P \
-        --out docs/learning-check/studio-a3c-seed1.png [--title TEXT]
+        --out docs/learning-check/studio-a3c.png [--title TEXT]
 
 `--run KIND LABEL DIR` (repeatable): KIND `rust` reads the run directory's `eval.csv` (greedy
 success per checkpoint) and `learner.csv` (per-step entropy, training success); KIND `reference`
@@ -57,6 +57,7 @@ def main():
                         help="a run to draw: KIND is rust or reference")
     parser.add_argument("--out", type=Path, required=True, help="the PNG to write")
     parser.add_argument("--title", default="")
+    parser.add_argument("--eval-episodes", type=int, default=500, help="episodes per evaluation, for the title")
     args = parser.parse_args()
 
     runs = []
@@ -76,7 +77,7 @@ def main():
         axes[0].plot(*greedy, marker, markersize=3, label=label)
         axes[1].plot(*entropy, label=label)
         axes[2].plot(*training, label=label)
-    axes[0].set_title("greedy success, 500 episodes")
+    axes[0].set_title(f"greedy success, {args.eval_episodes} episodes")
     axes[0].set_ylabel("success rate")
     axes[1].axhline(1.0986, color="grey", linestyle=":", label="ln 3 (uniform)")
     axes[1].set_title("policy entropy per agent step")
