@@ -369,7 +369,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     rng = np.random.default_rng(cfg.seed)
     os.makedirs(cfg.out, exist_ok=True)
     with open(os.path.join(cfg.out, "config.json"), "w") as f:
-        json.dump(dataclasses.asdict(cfg), f, indent=2)
+        # Strict JSON has no infinity: "no clip" is written as null.
+        settings = {k: (None if v == float("inf") else v) for k, v in dataclasses.asdict(cfg).items()}
+        json.dump(settings, f, indent=2, allow_nan=False)
 
     info = lsa_sim.map_info(cfg.map)
     target_names = [name for name, _ in info["targets"]]
