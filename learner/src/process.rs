@@ -17,7 +17,7 @@ use candle_core::{Device, Tensor};
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use proto::rollout::{Outcome, Rollout};
-use proto::run_files::{checkpoint_path, latest_checkpoint, list_checkpoints};
+use proto::run_files::{checkpoint_path, list_checkpoints};
 use proto::weights::WeightsHeader;
 use proto::{
     MAX_EPISODE_STEPS, MapName, NUM_ACTIONS, PROTOCOL_VERSION, STACK_BYTES, ServiceNames,
@@ -92,13 +92,13 @@ pub fn starting_point(options: &LearnerOptions, damaged: Damaged) -> Result<(Tra
     let policy = Policy::new(&config, SeededInit::var_builder(options.seed, &device))?;
     let mut trainer = Trainer::new(policy, AmsGradConfig::default());
     trainer.max_grad_norm = options.max_grad_norm;
-    let existing = latest_checkpoint(&options.run_dir).with_context(|| {
+    let checkpoints = list_checkpoints(&options.run_dir).with_context(|| {
         format!(
             "cannot list the checkpoints of {}",
             options.run_dir.display()
         )
     })?;
-    match (existing, options.resume) {
+    match (checkpoints.last(), options.resume) {
         (Some((_, path)), false) => bail!(
             "{} already holds checkpoints (newest {}); pass --resume to continue it or choose \
              another run directory",
@@ -111,7 +111,8 @@ pub fn starting_point(options: &LearnerOptions, damaged: Damaged) -> Result<(Tra
         ),
         (None, false) => Ok((trainer, Counters::default())),
         (Some(_), true) => {
-            let (optimizer, counters) = resume_from_newest_good(options, &trainer.policy, damaged)?;
+            let (optimizer, counters) =
+                resume_from_newest_good(options, checkpoints, &trainer.policy, damaged)?;
             trainer.optimizer = optimizer;
             Ok((trainer, counters))
         }
@@ -124,10 +125,10 @@ pub fn starting_point(options: &LearnerOptions, damaged: Damaged) -> Result<(Tra
 /// resume.
 fn resume_from_newest_good(
     options: &LearnerOptions,
+    mut checkpoints: Vec<(u64, PathBuf)>,
     policy: &Policy,
     damaged: Damaged,
 ) -> Result<(crate::optim::AmsGrad, Counters)> {
-    let mut checkpoints = list_checkpoints(&options.run_dir)?;
     let mut newest_error = None;
     while let Some((_, path)) = checkpoints.pop() {
         match checkpoint::load(&path, policy, options.map.as_str()) {
@@ -158,16 +159,11 @@ fn resume_from_newest_good(
             Err(e) => return Err(e.into()),
         }
     }
-    match newest_error {
-        Some(e) => bail!(
-            "cannot resume {}: none of its checkpoints is readable (the newest: {e})",
-            options.run_dir.display()
-        ),
-        None => bail!(
-            "cannot resume {}: it holds no checkpoint",
-            options.run_dir.display()
-        ),
-    }
+    bail!(
+        "cannot resume {}: none of its checkpoints is readable (the newest: {})",
+        options.run_dir.display(),
+        newest_error.map(|e| e.to_string()).unwrap_or_default()
+    )
 }
 
 /// One rollout copied out of shared memory.

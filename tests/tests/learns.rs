@@ -1,9 +1,12 @@
-//! The learner learns: a short run of the real processes on `tiny-2n` (2 targets in a 256×256
-//! room, 12 steps) must end with a greedy success rate far above a random agent's.
+//! The learner learns: in a short run of the real processes on `tiny-2n` (2 targets in a
+//! 256×256 room, 12 steps) some checkpoint must reach a greedy success rate far above a random
+//! agent's.
 //!
-//! This is the check that would have caught an agent that learns nothing (a reversed sign, a
-//! reward or instruction lost between actor and learner, a clip that drowns the successes): its
-//! budget is counted in updates and its verdict is the evaluator's greedy success, never a time.
+//! This is the check that catches an agent that learns nothing at all (a reversed sign, a reward
+//! or instruction lost between actor and learner). It does not catch the paper's clip at 10,
+//! which learns here (both targets are touched equally often); the studio curves of
+//! `docs/learning-check/` show that one. Its budget is counted in updates and its verdict is the
+//! evaluator's greedy success, never a time.
 
 use tests::{Scratch, bin_dir, csv_column, csv_rows, run_script, unique_prefix};
 
@@ -12,8 +15,8 @@ const UPDATES: &str = "5000";
 const CHECKPOINT_EVERY: &str = "1000";
 /// A random agent succeeds in 16.7 % of `tiny-2n` episodes
 /// (`actor random --map tiny-2n --episodes 100000 --seed 1`), a greedy policy that has learned
-/// nothing (it walks one way) in 22.5 % of the evaluator's; runs that learn pass 33 % within
-/// 3,000–4,000 updates (`docs/learning-check/README.md`, "A check in the tests").
+/// nothing (it walks one way) in 22.5 % of the evaluator's; seven runs that learned passed 33 %
+/// after 1,500 to 4,000 updates (`docs/learning-check/README.md`, section 4).
 const MIN_BEST_GREEDY_SUCCESS: f64 = 0.33;
 
 #[test]
