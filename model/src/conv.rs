@@ -39,6 +39,11 @@ fn check_stacks(stacks: &Tensor) -> Result<usize> {
 /// `[N, 16, 42, 42]` `u8` stacks → the flattened output of the last layer, `[N, C·3·3]`
 /// (channel-major, as PyTorch flattens). The stacks get no gradient.
 pub fn conv_block(stacks: &Tensor, layers: &[ConvLayer]) -> Result<Tensor> {
+    fused_block(stacks, layers, false)
+}
+
+/// The fused op, with the direct kernels where they run or (`im2col`) im2col and gemm only.
+fn fused_block(stacks: &Tensor, layers: &[ConvLayer], im2col: bool) -> Result<Tensor> {
     check_stacks(stacks)?;
     if !stacks.device().is_cpu() {
         return conv_block_stock(stacks, layers);
@@ -57,7 +62,7 @@ pub fn conv_block(stacks: &Tensor, layers: &[ConvLayer]) -> Result<Tensor> {
         ]);
     }
     let packed = Tensor::cat(&packed, 0)?;
-    let op = ConvBlockOp::new(&channels, packed.track_op());
+    let op = ConvBlockOp::new(&channels, packed.track_op(), im2col);
     stacks.contiguous()?.apply_op2(&packed, op)
 }
 
@@ -125,14 +130,15 @@ mod tests {
         t.flatten_all().unwrap().to_vec1::<f32>().unwrap()
     }
 
-    /// The fused op and the stock ops agree on outputs and on every parameter's gradient
-    /// (for a random weighting of the outputs), at a batch of 1 and of 5.
+    /// The fused op, on either path (the direct kernels where this CPU has them, and im2col),
+    /// and the stock ops agree on outputs and on every parameter's gradient (for a random
+    /// weighting of the outputs), at a batch of 1 and of 5.
     #[test]
     fn the_fused_block_matches_the_stock_ops() {
         let (layers, vars) = random_layers(3);
-        for (n, seed) in [(1, 40), (5, 41)] {
+        for (n, seed, im2col) in [(1, 40, false), (5, 41, false), (1, 42, true), (5, 43, true)] {
             let stacks = random_stacks(n, seed);
-            let fused = conv_block(&stacks, &layers).unwrap();
+            let fused = fused_block(&stacks, &layers, im2col).unwrap();
             let stock = conv_block_stock(&stacks, &layers).unwrap();
             assert_eq!(fused.dims(), [n, 576]);
             assert_eq!(stock.dims(), [n, 576]);

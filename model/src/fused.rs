@@ -21,6 +21,7 @@ use proto::{OBS_HEIGHT, OBS_WIDTH, STACK_BYTES, STACK_CHANNELS};
 use crate::conv::NORM_EPS;
 use rayon::prelude::*;
 
+use crate::direct::{self, Conv};
 use crate::kernels::{View, give, matmul, sample_groups, take};
 use crate::tensor_ops::f32_slice;
 
@@ -46,6 +47,15 @@ impl Geometry {
     fn n_params(&self) -> usize {
         self.c_out * self.k() + 2 * self.c_out
     }
+
+    fn conv(&self) -> Conv {
+        Conv {
+            side_in: self.side_in,
+            side_out: self.side_out,
+            c_in: self.c_in,
+            c_out: self.c_out,
+        }
+    }
 }
 
 fn geometries(channels: &[usize; 4]) -> [Geometry; 4] {
@@ -66,7 +76,9 @@ fn geometries(channels: &[usize; 4]) -> [Geometry; 4] {
 
 /// What one layer's forward keeps for the backward.
 struct LayerSaved {
-    cols: Vec<f32>,
+    /// The layer's input as its kernel gradient reads it: the im2col matrix, or on the direct
+    /// path the zero-padded input.
+    input: Vec<f32>,
     xhat: Vec<f32>,
     rstd: Vec<f32>,
 }
@@ -82,15 +94,21 @@ struct Saved {
 /// The conv block op; one instance per forward pass, holding that pass's intermediates.
 pub struct ConvBlockOp {
     layers: [Geometry; 4],
+    /// Per layer: the direct kernels (module `direct`), or im2col and gemm.
+    direct: [bool; 4],
     keep: bool,
     saved: Mutex<Vec<(std::ops::Range<usize>, Saved)>>,
 }
 
 impl ConvBlockOp {
     /// The op for a block with these output channels; `keep` saves what a backward needs.
-    pub fn new(channels: &[usize; 4], keep: bool) -> ConvBlockOp {
+    /// Each layer takes the direct kernels where this CPU and its shape allow (`im2col`
+    /// forces im2col and gemm everywhere).
+    pub fn new(channels: &[usize; 4], keep: bool, im2col: bool) -> ConvBlockOp {
+        let layers = geometries(channels);
         ConvBlockOp {
-            layers: geometries(channels),
+            direct: layers.map(|g| !im2col && g.conv().direct()),
+            layers,
             keep,
             saved: Mutex::new(Vec::new()),
         }
@@ -106,6 +124,7 @@ impl ConvBlockOp {
 /// `[P, 9·C]`, each value converted by `value` (the observation's bytes are scaled to [0, 1]
 /// here). For a given kernel row the three kernel columns read three neighbouring input
 /// pixels, so each kernel row is one contiguous run of 3·C values away from the border.
+#[inline(always)]
 fn im2col<T: Copy>(image: &[T], g: Geometry, cols: &mut [f32], value: impl Fn(T) -> f32) {
     let (s, so, c) = (g.side_in, g.side_out, g.c_in);
     let copy = |dst: &mut [f32], src: &[T]| {
@@ -141,6 +160,7 @@ fn im2col<T: Copy>(image: &[T], g: Geometry, cols: &mut [f32], value: impl Fn(T)
 
 /// The adjoint of [`im2col`] for one sample: `image` `[S, S, C]` = the sum of `cols`
 /// `[P, 9·C]` over the positions each value was copied to.
+#[inline(always)]
 fn col2im(cols: &[f32], g: Geometry, image: &mut [f32]) {
     let (s, so, c) = (g.side_in, g.side_out, g.c_in);
     image.fill(0.0);
@@ -198,6 +218,7 @@ fn gemm_to_kernel(d: &[f32], g: Geometry, out: &mut [f32]) {
 /// Per-sample, per-channel normalisation of `y` `[N·P, C]` in place (to x̂), with the layer's
 /// output `relu(γ·x̂ + β)` written to `out` in the same pass; returns the inverse standard
 /// deviations `[N, C]`.
+#[inline(always)]
 fn normalise(
     y: &mut [f32],
     out: &mut [f32],
@@ -248,6 +269,32 @@ impl ConvBlockOp {
     /// The forward pass of one group of `n` samples on this thread: the flattened output and
     /// what the backward needs.
     fn forward_group(&self, stacks: &[u8], params: &[f32], n: usize) -> (Vec<f32>, Saved) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU has AVX-512F.
+            return unsafe { self.forward_group_avx512(stacks, params, n) };
+        }
+        self.forward_group_any(stacks, params, n)
+    }
+
+    /// [`ConvBlockOp::forward_group`] compiled for AVX-512: its element-wise loops (im2col,
+    /// padding, normalisation) vectorise 16 wide.
+    ///
+    /// # Safety
+    /// The CPU must have AVX-512F.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn forward_group_avx512(
+        &self,
+        stacks: &[u8],
+        params: &[f32],
+        n: usize,
+    ) -> (Vec<f32>, Saved) {
+        self.forward_group_any(stacks, params, n)
+    }
+
+    #[inline(always)]
+    fn forward_group_any(&self, stacks: &[u8], params: &[f32], n: usize) -> (Vec<f32>, Saved) {
         // The observation's bytes, channels last.
         let plane = OBS_HEIGHT * OBS_WIDTH;
         let mut pixels = vec![0u8; n * STACK_BYTES];
@@ -264,40 +311,62 @@ impl ConvBlockOp {
         let mut acts: Vec<Vec<f32>> = Vec::with_capacity(4);
         let mut layers = Vec::with_capacity(4);
         let mut offset = 0;
-        for g in self.layers {
+        for (g, direct) in self.layers.into_iter().zip(self.direct) {
             let (p, k, c) = (g.positions(), g.k(), g.c_out);
             let w = kernel_to_gemm(&params[offset..offset + c * k], g);
             let gamma = &params[offset + c * k..offset + c * k + c];
             let beta = &params[offset + c * k + c..offset + g.n_params()];
             offset += g.n_params();
-            let mut cols = take(n * p * k);
+            // The layer's input, one sample at a time: padded for the direct kernels, or
+            // unfolded by im2col (the observation's bytes scaled to [0, 1] on the way).
+            let per_sample = if direct { g.conv().padded_len() } else { p * k };
+            let mut input = take(n * per_sample);
             let image_len = g.side_in * g.side_in * g.c_in;
-            let chunks = cols.chunks_exact_mut(p * k);
-            match acts.last() {
-                None => {
+            let chunks = input.chunks_exact_mut(per_sample);
+            match (acts.last(), direct) {
+                (None, true) => {
+                    for (image, chunk) in pixels.chunks_exact(image_len).zip(chunks) {
+                        direct::pad(image, g.conv(), chunk, |v| f32::from(v) * (1.0 / 255.0));
+                    }
+                }
+                (Some(act), true) => {
+                    for (image, chunk) in act.chunks_exact(image_len).zip(chunks) {
+                        direct::pad(image, g.conv(), chunk, |v| v);
+                    }
+                }
+                (None, false) => {
                     for (image, chunk) in pixels.chunks_exact(image_len).zip(chunks) {
                         im2col(image, g, chunk, |v| f32::from(v) * (1.0 / 255.0));
                     }
                 }
-                Some(input) => {
-                    for (image, chunk) in input.chunks_exact(image_len).zip(chunks) {
+                (Some(act), false) => {
+                    for (image, chunk) in act.chunks_exact(image_len).zip(chunks) {
                         im2col(image, g, chunk, |v| v);
                     }
                 }
             }
             let mut xhat = take(n * p * c);
-            matmul(
-                &mut xhat,
-                n * p,
-                c,
-                k,
-                View::row_major(&cols, k),
-                View::row_major(&w, c),
-            );
+            if direct {
+                for (padded, out) in input
+                    .chunks_exact(per_sample)
+                    .zip(xhat.chunks_exact_mut(p * c))
+                {
+                    direct::forward(padded, &w, g.conv(), out);
+                }
+            } else {
+                matmul(
+                    &mut xhat,
+                    n * p,
+                    c,
+                    k,
+                    View::row_major(&input, k),
+                    View::row_major(&w, c),
+                );
+            }
             let mut out = take(n * p * c);
             let rstd = normalise(&mut xhat, &mut out, (gamma, beta), (n, p, c));
             acts.push(out);
-            layers.push(LayerSaved { cols, xhat, rstd });
+            layers.push(LayerSaved { input, xhat, rstd });
         }
         // Channels last [N, P, C] → PyTorch's flattening [N, C, P].
         let x = acts.last().expect("output");
@@ -369,6 +438,38 @@ impl ConvBlockOp {
 
     /// The parameters' gradient from one group of `n` samples, on this thread.
     fn backward_group(
+        &self,
+        saved: &Saved,
+        params: &[f32],
+        grad_out: &[f32],
+        n: usize,
+    ) -> Vec<f32> {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU has AVX-512F.
+            return unsafe { self.backward_group_avx512(saved, params, grad_out, n) };
+        }
+        self.backward_group_any(saved, params, grad_out, n)
+    }
+
+    /// [`ConvBlockOp::backward_group`] compiled for AVX-512, as the forward.
+    ///
+    /// # Safety
+    /// The CPU must have AVX-512F.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn backward_group_avx512(
+        &self,
+        saved: &Saved,
+        params: &[f32],
+        grad_out: &[f32],
+        n: usize,
+    ) -> Vec<f32> {
+        self.backward_group_any(saved, params, grad_out, n)
+    }
+
+    #[inline(always)]
+    fn backward_group_any(
         &self,
         saved: &Saved,
         params: &[f32],
@@ -455,16 +556,27 @@ impl ConvBlockOp {
                     }
                 }
             }
-            // Kernel gradient: colsᵀ · dy, [K, N·P] · [N·P, C].
+            // Kernel gradient: colsᵀ · dy, [K, N·P] · [N·P, C], or its direct sums per sample.
             let mut d_w = vec![0.0; k * c];
-            matmul(
-                &mut d_w,
-                k,
-                c,
-                n * p,
-                View::transposed(&s.cols, k),
-                View::row_major(&grad, c),
-            );
+            if self.direct[l] {
+                let per_sample = g.conv().padded_len();
+                for (padded, dy) in s
+                    .input
+                    .chunks_exact(per_sample)
+                    .zip(grad.chunks_exact(p * c))
+                {
+                    direct::kernel_grad(padded, dy, g.conv(), &mut d_w);
+                }
+            } else {
+                matmul(
+                    &mut d_w,
+                    k,
+                    c,
+                    n * p,
+                    View::transposed(&s.input, k),
+                    View::row_major(&grad, c),
+                );
+            }
             gemm_to_kernel(&d_w, *g, d_kernel);
             if l == 0 {
                 break;
@@ -500,7 +612,7 @@ impl Saved {
     /// Hands every buffer back to the pool.
     fn recycle(self) {
         for layer in self.layers {
-            give(layer.cols);
+            give(layer.input);
             give(layer.xhat);
             give(layer.rstd);
         }

@@ -10,6 +10,7 @@
 //! (the learner's), nor acting (the actor's).
 
 pub mod conv;
+mod direct;
 mod fused;
 pub mod init;
 mod kernels;
