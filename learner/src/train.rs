@@ -91,12 +91,27 @@ impl Trainer {
             });
             Ok(())
         };
+        // One pass of the feature extractor over every episode's stacks and the SupCon batch:
+        // the conv block then splits one large batch over the threads.
+        let mut stacks: Vec<&Tensor> = episodes.iter().map(|e| e.stacks).collect();
+        stacks.extend(supcon.map(|b| b.stacks));
+        let features = match stacks.as_slice() {
+            [] => candle_core::bail!("an update needs at least one episode or a SupCon batch"),
+            [one] => self.policy.features(one)?,
+            all => self.policy.features(&Tensor::cat(all, 0)?)?,
+        };
+        let mut offset = 0;
+        let mut next_features = |n: usize| {
+            offset += n;
+            features.narrow(0, offset - n, n)
+        };
         for episode in episodes {
             let device = episode.stacks.device();
             let start = LstmState::zeros(1, self.policy.config(), device)?;
+            let steps = next_features(episode.stacks.dim(0)?)?;
             let out = self
                 .policy
-                .episode(episode.stacks, episode.instruction, &start)?;
+                .episode_from_features(&steps, episode.instruction, &start)?;
             let loss = a3c_loss(
                 &out.logits,
                 &out.values,
@@ -111,14 +126,12 @@ impl Trainer {
             add(loss.total)?;
         }
         if let Some(batch) = supcon {
-            let features = self.policy.features(batch.stacks)?;
-            let loss = supcon_loss(&features, batch.labels, SUPCON_TEMPERATURE)?;
+            let goals = next_features(batch.stacks.dim(0)?)?;
+            let loss = supcon_loss(&goals, batch.labels, SUPCON_TEMPERATURE)?;
             stats.supcon = Some(scalar(&loss)?);
             add((loss * SUPCON_ETA)?)?;
         }
-        let Some(total) = total else {
-            candle_core::bail!("an update needs at least one episode or a SupCon batch");
-        };
+        let total = total.expect("one loss term at least: the stacks were not empty");
         stats.total = scalar(&total)?;
         Ok((total, stats))
     }

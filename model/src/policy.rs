@@ -339,13 +339,23 @@ impl Policy {
         instruction: u32,
         state: &LstmState,
     ) -> Result<EpisodeOutput> {
-        let steps = stacks.dim(0)?;
-        let instructions = Tensor::new(&[instruction], stacks.device())?;
-        let x = self
-            .features(stacks)?
-            .broadcast_mul(&self.gate(&instructions)?)?;
+        self.episode_from_features(&self.features(stacks)?, instruction, state)
+    }
+
+    /// [`Policy::episode`] from the episode's features (`[T, features]`, as
+    /// [`Policy::features`] gives them), so that one conv-block pass can serve several
+    /// episodes and a SupCon batch.
+    pub fn episode_from_features(
+        &self,
+        features: &Tensor,
+        instruction: u32,
+        state: &LstmState,
+    ) -> Result<EpisodeOutput> {
+        let steps = features.dim(0)?;
+        let instructions = Tensor::new(&[instruction], features.device())?;
+        let x = features.broadcast_mul(&self.gate(&instructions)?)?;
         let x_gates = self.input_gates(&x)?;
-        let (hs, state) = if stacks.device().is_cpu() && steps > 0 {
+        let (hs, state) = if features.device().is_cpu() && steps > 0 {
             // The whole unrolled cell as one op (crate::lstm), its weight gradient one gemm.
             let n = self.config.lstm;
             let start = Tensor::cat(&[&state.h, &state.c], 0)?;
