@@ -25,6 +25,8 @@ usage: deploy/run.sh [options]
   --actors-per-core K     actor processes per core
   --envs K                episodes each actor plays side by side (default 1)
   --learner-threads N     threads of the learner's matrix products (default 1)
+  --device cpu|cuda       where the learner trains (default cpu; cuda takes the learner that
+                          `deploy/cuda.sh build` makes, target/cuda/release/learner)
   --max-grad-norm N|off   clip each update's gradient to global norm N (default off; the
                           paper's 10 makes the agent avoid targets, see docs/learning-check)
   --checkpoint-every N    learner updates between checkpoints (default 5000)
@@ -54,6 +56,7 @@ ACTORS=""
 PER_CORE=2
 ENVS=1
 LEARNER_THREADS=1
+DEVICE=cpu
 MAX_GRAD_NORM=off
 CHECKPOINT_EVERY=5000
 CAPACITY=100000
@@ -82,6 +85,7 @@ while [[ $# -gt 0 ]]; do
     --envs) need "$@"; count "$1" "$2"; ENVS="$2"; shift 2 ;;
     --learner-threads) need "$@"; count "$1" "$2"; LEARNER_THREADS="$2"; shift 2 ;;
     --max-grad-norm) need "$@"; MAX_GRAD_NORM="$2"; shift 2 ;;
+    --device) need "$@"; DEVICE="$2"; shift 2 ;;
     --checkpoint-every) need "$@"; count "$1" "$2"; CHECKPOINT_EVERY="$2"; shift 2 ;;
     --capacity) need "$@"; count "$1" "$2"; CAPACITY="$2"; shift 2 ;;
     --warmup) need "$@"; count "$1" "$2"; WARMUP="$2"; shift 2 ;;
@@ -138,18 +142,24 @@ fi
 for b in actor storage-daemon learner; do
     [[ -x "$BIN/$b" ]] || die "no $b binary in $BIN"
 done
+# The GPU learner is its own build (deploy/cuda.sh build); with --bin-dir, DIR/learner is it.
+LEARNER_BIN="$BIN/learner"
+if [[ "$DEVICE" == cuda && "$BIN" == "$ROOT/target/release" ]]; then
+    LEARNER_BIN="$ROOT/target/cuda/release/learner"
+    [[ -x "$LEARNER_BIN" ]] || die "--device cuda needs the GPU learner: run deploy/cuda.sh build"
+fi
 
 DAEMON_ARGS=(run --run-dir "$RUN_DIR" --prefix "$PREFIX" --map "$MAP" --method "$METHOD"
     --capacity "$CAPACITY" --warmup "$WARMUP" --seed "$SEED" --snapshot-secs "$SNAPSHOT_SECS")
 LEARNER_ARGS=(run --run-dir "$RUN_DIR" --prefix "$PREFIX" --map "$MAP" --method "$METHOD"
     --updates "$UPDATES" --checkpoint-every "$CHECKPOINT_EVERY" --seed "$SEED"
-    --max-grad-norm "$MAX_GRAD_NORM")
+    --max-grad-norm "$MAX_GRAD_NORM" --device "$DEVICE")
 [[ "$RESUME" -eq 1 ]] && LEARNER_ARGS+=(--resume)
 
 # Every value is checked before anything starts: a bad map, method or number, or a run
 # directory that already holds a run (without --resume), is one line and no run.
 "$BIN/storage-daemon" "${DAEMON_ARGS[@]}" --check >/dev/null || exit 2
-"$BIN/learner" "${LEARNER_ARGS[@]}" --check >/dev/null || exit 2
+"$LEARNER_BIN" "${LEARNER_ARGS[@]}" --check >/dev/null || exit 2
 mkdir -p "$RUN_DIR"
 rm -f "$RUN_DIR/finished" # written again when this run reaches its budget
 
@@ -168,6 +178,7 @@ write_run_json() {
   "wall_clock": "${WALL:-none}",
   "learner_threads": $LEARNER_THREADS,
   "max_grad_norm": "$MAX_GRAD_NORM",
+  "device": "$DEVICE",
   "seed": $SEED,
   "prefix": "$PREFIX",
   "resumed": $([[ "$RESUME" -eq 1 ]] && echo true || echo false),
@@ -194,7 +205,7 @@ start_learner() {
     if [[ "$1" == resume && ! " ${args[*]} " =~ " --resume " ]]; then
         args+=(--resume)
     fi
-    RAYON_NUM_THREADS="$LEARNER_THREADS" "$BIN/learner" "${args[@]}" > >(tag learner) 2>&1 &
+    RAYON_NUM_THREADS="$LEARNER_THREADS" "$LEARNER_BIN" "${args[@]}" > >(tag learner) 2>&1 &
     LEARNER=$!
 }
 EVALUATOR=0

@@ -22,6 +22,7 @@ use serde_json::{Value, json};
 use crate::optim::AmsGradConfig;
 use crate::train::{Episode, SupconBatch, Trainer};
 use model::SeededInit;
+use model::runtime::DeviceKind;
 use model::{LstmState, ModelConfig, Policy};
 
 /// Steps of the benchmark episode.
@@ -40,6 +41,8 @@ pub struct BenchConfig {
     pub threads: Vec<usize>,
     /// Print JSON instead of a table.
     pub json: bool,
+    /// Where the maths runs.
+    pub device: DeviceKind,
 }
 
 /// FLOPs of the network's pieces, counted from its shapes.
@@ -107,20 +110,27 @@ impl Flops {
     }
 }
 
-/// Median wall time of `f` in milliseconds over `reps` runs after one warm-up.
-fn time_ms(reps: usize, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow::Result<f64> {
+/// Median wall time of `f` in milliseconds over `reps` runs after one warm-up, each run
+/// ended by waiting for `device` to finish its queued work.
+fn time_ms(
+    reps: usize,
+    device: &Device,
+    mut f: impl FnMut() -> anyhow::Result<()>,
+) -> anyhow::Result<f64> {
     f()?;
+    device.synchronize()?;
     let mut times = Vec::with_capacity(reps);
     for _ in 0..reps {
         let start = Instant::now();
         f()?;
+        device.synchronize()?;
         times.push(start.elapsed().as_secs_f64() * 1e3);
     }
     times.sort_by(f64::total_cmp);
     Ok(times[times.len() / 2])
 }
 
-fn random_stacks(n: usize, seed: u64) -> anyhow::Result<Tensor> {
+fn random_stacks(n: usize, seed: u64, device: &Device) -> anyhow::Result<Tensor> {
     let mut x = seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1;
     let bytes: Vec<u8> = (0..n * proto::STACK_BYTES)
         .map(|_| {
@@ -134,7 +144,7 @@ fn random_stacks(n: usize, seed: u64) -> anyhow::Result<Tensor> {
     Ok(Tensor::from_vec(
         bytes,
         (n, STACK_CHANNELS, OBS_HEIGHT, OBS_HEIGHT),
-        &Device::Cpu,
+        device,
     )?)
 }
 
@@ -151,40 +161,106 @@ fn row(name: &str, ms: f64, flop: u64, matmul_gflops: f64) -> Value {
     })
 }
 
-/// The measurements of one process (its thread count fixed by the environment), as JSON.
-pub fn run_child(reps: usize) -> anyhow::Result<Value> {
-    let device = Device::Cpu;
+/// The benchmark's fixed update: one T = 20 episode ending in a success, and a SupCon batch
+/// of 80 goal states of 4 labels, on `device`.
+struct Data {
+    stacks: Tensor,
+    actions: Vec<u8>,
+    rewards: Vec<f32>,
+    goals: Tensor,
+    labels: Vec<u32>,
+}
+
+impl Data {
+    fn new(device: &Device) -> anyhow::Result<Data> {
+        let mut rewards = vec![-0.01f32; EPISODE_STEPS];
+        rewards[EPISODE_STEPS - 1] = 10.0;
+        Ok(Data {
+            stacks: random_stacks(EPISODE_STEPS, 2, device)?,
+            actions: (0..EPISODE_STEPS)
+                .map(|t| (t % NUM_ACTIONS) as u8)
+                .collect(),
+            rewards,
+            goals: random_stacks(SUPCON_BATCH, 3, device)?,
+            labels: (0..SUPCON_BATCH as u32).map(|i| i % 4).collect(),
+        })
+    }
+
+    fn episode(&self) -> Episode<'_> {
+        Episode {
+            stacks: &self.stacks,
+            instruction: 1,
+            actions: &self.actions,
+            rewards: &self.rewards,
+        }
+    }
+
+    fn batch(&self) -> SupconBatch<'_> {
+        SupconBatch {
+            stacks: &self.goals,
+            labels: &self.labels,
+        }
+    }
+}
+
+/// The combined update's loss and gradient on `device` and on the CPU, from the same weights
+/// and data: the losses' relative difference and the gradients' (the norm of the difference
+/// over the CPU gradient's norm), as JSON.
+fn agreement(device: &Device) -> anyhow::Result<Value> {
+    let gradient = |device: &Device| -> anyhow::Result<(f64, Vec<f32>)> {
+        let policy = Policy::new(&ModelConfig::paper(4), SeededInit::var_builder(1, device))?;
+        let trainer = Trainer::new(policy, AmsGradConfig::default());
+        let data = Data::new(device)?;
+        let (grads, stats) = trainer.gradients(&[data.episode()], Some(&data.batch()))?;
+        let mut flat = Vec::new();
+        for grad in grads.iter().flatten() {
+            flat.extend(grad.flatten_all()?.to_vec1::<f32>()?);
+        }
+        Ok((stats.total, flat))
+    };
+    let (loss_cpu, grad_cpu) = gradient(&Device::Cpu)?;
+    let (loss_dev, grad_dev) = gradient(device)?;
+    let norm = |v: &mut dyn Iterator<Item = f64>| v.map(|x| x * x).sum::<f64>().sqrt();
+    let diff = norm(
+        &mut grad_cpu
+            .iter()
+            .zip(&grad_dev)
+            .map(|(a, b)| f64::from(a - b)),
+    );
+    let scale = norm(&mut grad_cpu.iter().map(|&a| f64::from(a)));
+    Ok(json!({
+        "loss_cpu": loss_cpu,
+        "loss_device": loss_dev,
+        "loss_rel_diff": (loss_dev - loss_cpu).abs() / loss_cpu.abs(),
+        "grad_rel_diff": diff / scale,
+    }))
+}
+
+/// The measurements of one process (its thread count fixed by the environment) on `kind`,
+/// as JSON.
+pub fn run_child(reps: usize, kind: DeviceKind) -> anyhow::Result<Value> {
+    let device = kind.open()?;
     let config = ModelConfig::paper(4);
     let flops = Flops::of(&config);
 
-    let a = Tensor::ones((MATMUL_SIDE, MATMUL_SIDE), DType::F32, &device)?;
-    let matmul_ms = time_ms(reps, || Ok(a.matmul(&a).map(drop)?))?;
-    let matmul_gflops = 2.0 * (MATMUL_SIDE as f64).powi(3) / (matmul_ms * 1e6);
+    // A GPU needs a larger product to show its rate.
+    let side = if device.is_cpu() {
+        MATMUL_SIDE
+    } else {
+        4 * MATMUL_SIDE
+    };
+    let a = Tensor::ones((side, side), DType::F32, &device)?;
+    let matmul_ms = time_ms(reps, &device, || Ok(a.matmul(&a).map(drop)?))?;
+    let matmul_gflops = 2.0 * (side as f64).powi(3) / (matmul_ms * 1e6);
 
     let policy = Policy::new(&config, SeededInit::var_builder(1, &device))?;
     let mut trainer = Trainer::new(policy, AmsGradConfig::default());
-    let stacks = random_stacks(EPISODE_STEPS, 2)?;
-    let actions: Vec<u8> = (0..EPISODE_STEPS)
-        .map(|t| (t % NUM_ACTIONS) as u8)
-        .collect();
-    let mut rewards = vec![-0.01f32; EPISODE_STEPS];
-    rewards[EPISODE_STEPS - 1] = 10.0;
-    let episode = Episode {
-        stacks: &stacks,
-        instruction: 1,
-        actions: &actions,
-        rewards: &rewards,
-    };
-    let goals = random_stacks(SUPCON_BATCH, 3)?;
-    let labels: Vec<u32> = (0..SUPCON_BATCH as u32).map(|i| i % 4).collect();
-    let batch = SupconBatch {
-        stacks: &goals,
-        labels: &labels,
-    };
+    let data = Data::new(&device)?;
+    let (episode, batch) = (data.episode(), data.batch());
     let t = EPISODE_STEPS as u64;
     let (b, f) = (SUPCON_BATCH as u64, config.features as u64);
     let mut rows = Vec::new();
-    let combined = time_ms(reps, || {
+    let combined = time_ms(reps, &device, || {
         Ok(trainer.update(&[episode], Some(&batch)).map(drop)?)
     })?;
     let combined_flop = flops.a3c_update(t) + flops.supcon_update(b, f);
@@ -194,14 +270,18 @@ pub fn run_child(reps: usize) -> anyhow::Result<Value> {
         combined_flop,
         matmul_gflops,
     ));
-    let a3c = time_ms(reps, || Ok(trainer.update(&[episode], None).map(drop)?))?;
+    let a3c = time_ms(reps, &device, || {
+        Ok(trainer.update(&[episode], None).map(drop)?)
+    })?;
     rows.push(row(
         "A3C update (T=20)",
         a3c,
         flops.a3c_update(t),
         matmul_gflops,
     ));
-    let supcon = time_ms(reps, || Ok(trainer.update(&[], Some(&batch)).map(drop)?))?;
+    let supcon = time_ms(reps, &device, || {
+        Ok(trainer.update(&[], Some(&batch)).map(drop)?)
+    })?;
     rows.push(row(
         "SupCon update (80)",
         supcon,
@@ -212,20 +292,27 @@ pub fn run_child(reps: usize) -> anyhow::Result<Value> {
     let acting = Policy::new(&config, SeededInit::inference_builder(1, &device))?;
     acting.import_flat(&trainer.policy.export_flat()?)?;
     for batch in [1usize, 20] {
-        let stacks = random_stacks(batch, 4)?;
+        let stacks = random_stacks(batch, 4, &device)?;
         let instructions = Tensor::from_vec(vec![1u32; batch], batch, &device)?;
         let state = LstmState::zeros(batch, &config, &device)?;
-        let ms = time_ms(reps, || {
+        let ms = time_ms(reps, &device, || {
             Ok(acting.step(&stacks, &instructions, &state).map(drop)?)
         })?;
         let name = format!("inference step, batch {batch}");
         rows.push(row(&name, ms, flops.step(batch as u64), matmul_gflops));
     }
+    let agreement = if device.is_cpu() {
+        Value::Null
+    } else {
+        agreement(&device)?
+    };
     Ok(json!({
+        "device": kind,
         "threads": candle_core::utils::get_num_threads(),
         "matmul_gflops": matmul_gflops,
-        "matmul_side": MATMUL_SIDE,
+        "matmul_side": side,
         "measurements": rows,
+        "agreement": agreement,
     }))
 }
 
@@ -236,6 +323,7 @@ pub fn run(config: &BenchConfig) -> anyhow::Result<String> {
     for &threads in &config.threads {
         let output = Command::new(&exe)
             .args(["bench", "--child", "--reps", &config.reps.to_string()])
+            .args(["--device", &config.device.to_string()])
             .env("RAYON_NUM_THREADS", threads.to_string())
             .output()
             .with_context(|| format!("starting {}", exe.display()))?;
@@ -273,6 +361,12 @@ fn table(all: &Value) -> String {
     for run in all["runs"].as_array().into_iter().flatten() {
         let threads = run["threads"].as_u64().unwrap_or(0);
         let f = |v: &Value| v.as_f64().unwrap_or(f64::NAN);
+        if run["device"] != "cpu" {
+            out.push_str(&format!(
+                "device {}, host threads {threads}\n",
+                run["device"]
+            ));
+        }
         for m in run["measurements"].as_array().into_iter().flatten() {
             out.push_str(&format!(
                 "{:>7}  {:<28} {:>9.2} {:>9.1} {:>8.3} {:>9.1} {:>9.0} %\n",
@@ -294,6 +388,17 @@ fn table(all: &Value) -> String {
             "",
             f(&run["matmul_gflops"]),
         ));
+        let agreement = &run["agreement"];
+        if !agreement.is_null() {
+            out.push_str(&format!(
+                "against the CPU: loss {:.6} vs {:.6} (relative difference {:.1e}), gradient \
+                 relative difference {:.1e}\n",
+                f(&agreement["loss_device"]),
+                f(&agreement["loss_cpu"]),
+                f(&agreement["loss_rel_diff"]),
+                f(&agreement["grad_rel_diff"]),
+            ));
+        }
     }
     out
 }

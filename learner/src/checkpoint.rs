@@ -117,7 +117,10 @@ pub fn save(
         reason,
     };
     let mut tensors: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
-    for ((name, t), moments) in policy.params().iter().zip(optimizer.moments()) {
+    let moments = optimizer
+        .moments()
+        .map_err(|e| corrupt(format!("reading the optimiser state: {e}")))?;
+    for ((name, t), moments) in policy.params().iter().zip(&moments) {
         let values = t
             .flatten_all()
             .and_then(|t| t.to_vec1::<f32>())

@@ -8,6 +8,7 @@ use std::path::PathBuf;
 use clap::{Parser, Subcommand};
 use learner::bench::{self, BenchConfig};
 use learner::process::{self, LearnerOptions};
+use model::runtime::DeviceKind;
 use proto::MapName;
 use proto::maps::UnknownMap;
 
@@ -38,6 +39,9 @@ enum Cmd {
         /// Measure in this process and print its JSON (what each child of `bench` runs).
         #[arg(long, hide = true)]
         child: bool,
+        /// Where the maths runs: `cpu`, or `cuda` (GPU 0, checked against the CPU as well).
+        #[arg(long, default_value = "cpu")]
+        device: DeviceKind,
     },
 }
 
@@ -82,6 +86,9 @@ struct RunArgs {
     /// Check the options (and the checkpoint to resume from) and exit.
     #[arg(long)]
     check: bool,
+    /// Where the training maths runs: `cpu`, or `cuda` (GPU 0; a build from `deploy/cuda.sh build`)
+    #[arg(long, default_value = "cpu")]
+    device: DeviceKind,
 }
 
 /// The methods the daemon knows; the learner only needs to know whether SupCon is on.
@@ -134,6 +141,7 @@ fn learner_options(args: RunArgs) -> Result<(LearnerOptions, bool), String> {
             checkpoint_every: args.checkpoint_every,
             seed: args.seed,
             resume: args.resume,
+            device: args.device,
         },
         args.check,
     ))
@@ -183,17 +191,22 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Cmd::Run(args) => return run(args),
         Cmd::Bench {
-            reps, child: true, ..
-        } => bench::run_child(reps as usize).map(|report| report.to_string()),
+            reps,
+            device,
+            child: true,
+            ..
+        } => bench::run_child(reps as usize, device).map(|report| report.to_string()),
         Cmd::Bench {
             json,
             reps,
             threads,
+            device,
             child: false,
         } => bench::run(&BenchConfig {
             reps: reps as usize,
             threads,
             json,
+            device,
         }),
     };
     match result {

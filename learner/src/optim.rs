@@ -5,7 +5,7 @@ use std::cell::RefCell;
 
 use candle_core::{CpuStorage, InplaceOp2, Layout, Result, Storage, Tensor};
 
-use model::tensor_ops::{f32_slice, f32_slice_mut, overwrite};
+use model::tensor_ops::{f32_slice, f32_slice_mut};
 
 /// Learning rate of SPEC §4.
 pub const LEARNING_RATE: f64 = 7e-5;
@@ -61,12 +61,45 @@ impl Moments {
     }
 }
 
+/// One parameter's optimiser state: on the host beside a CPU parameter (the fused step updates
+/// both in place), or on the parameter's GPU, where the step runs as device ops and nothing
+/// crosses to the host.
+#[derive(Debug, Clone)]
+enum State {
+    Host(Moments),
+    Device { m: Tensor, v: Tensor, v_max: Tensor },
+}
+
+impl State {
+    /// A host copy (for checkpoints).
+    fn to_host(&self) -> Result<Moments> {
+        let host = |t: &Tensor| t.flatten_all()?.to_vec1::<f32>();
+        match self {
+            State::Host(moments) => Ok(moments.clone()),
+            State::Device { m, v, v_max } => Ok(Moments {
+                m: host(m)?,
+                v: host(v)?,
+                v_max: host(v_max)?,
+            }),
+        }
+    }
+}
+
 /// Adam with AMSGrad over a fixed list of parameters.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct AmsGrad {
     config: AmsGradConfig,
     steps: u64,
-    moments: Vec<Moments>,
+    states: Vec<State>,
+}
+
+impl PartialEq for AmsGrad {
+    /// Same hyper-parameters, step count and moments (wherever they live).
+    fn eq(&self, other: &AmsGrad) -> bool {
+        self.config == other.config
+            && self.steps == other.steps
+            && matches!((self.moments(), other.moments()), (Ok(a), Ok(b)) if a == b)
+    }
 }
 
 /// The per-step scalars of the update, shared by every element.
@@ -148,7 +181,10 @@ impl AmsGrad {
         AmsGrad {
             config,
             steps: 0,
-            moments: sizes.into_iter().map(Moments::zeros).collect(),
+            states: sizes
+                .into_iter()
+                .map(|n| State::Host(Moments::zeros(n)))
+                .collect(),
         }
     }
 
@@ -157,7 +193,7 @@ impl AmsGrad {
         AmsGrad {
             config,
             steps,
-            moments,
+            states: moments.into_iter().map(State::Host).collect(),
         }
     }
 
@@ -171,9 +207,10 @@ impl AmsGrad {
         self.steps
     }
 
-    /// The state of each parameter, in the order the parameters are passed to [`AmsGrad::step`].
-    pub fn moments(&self) -> &[Moments] {
-        &self.moments
+    /// The state of each parameter, in the order the parameters are passed to [`AmsGrad::step`]
+    /// (copied from the GPU for parameters there).
+    pub fn moments(&self) -> Result<Vec<Moments>> {
+        self.states.iter().map(State::to_host).collect()
     }
 
     /// One step over all parameters, in place. `grads[i]` is the gradient of `params[i]`
@@ -185,12 +222,12 @@ impl AmsGrad {
         grads: &[Option<Tensor>],
         grad_scale: f64,
     ) -> Result<()> {
-        if params.len() != self.moments.len() || grads.len() != params.len() {
+        if params.len() != self.states.len() || grads.len() != params.len() {
             candle_core::bail!(
                 "amsgrad: {} parameters, {} gradients, state for {}",
                 params.len(),
                 grads.len(),
-                self.moments.len()
+                self.states.len()
             );
         }
         self.steps += 1;
@@ -206,36 +243,78 @@ impl AmsGrad {
             eps: c.eps as f32,
             grad_scale: grad_scale as f32,
         };
-        for ((param, grad), state) in params.iter().zip(grads).zip(&mut self.moments) {
+        for ((param, grad), state) in params.iter().zip(grads).zip(&mut self.states) {
             let Some(grad) = grad else { continue };
-            step_param(param, grad, state, coefficients, param.device().is_cpu())?;
+            if param.device().is_cpu() {
+                step_on_host(param, grad, state, coefficients)?;
+            } else {
+                step_on_device(param, grad, state, coefficients)?;
+            }
         }
         Ok(())
     }
 }
 
-/// One parameter's update: in place in its CPU storage (`fused`), or, for a parameter on
-/// another device, through host copies of the parameter and its gradient (the moments live
-/// on the host either way, where checkpoints read them).
-fn step_param(
+/// One CPU parameter's update, in place in its storage.
+fn step_on_host(
     param: &Tensor,
     grad: &Tensor,
-    state: &mut Moments,
+    state: &mut State,
     coefficients: StepCoefficients,
-    fused: bool,
 ) -> Result<()> {
-    if fused {
-        let op = FusedStep {
-            state: RefCell::new(state),
-            coefficients,
-        };
-        return param.inplace_op2(&grad.contiguous()?, &op);
+    let State::Host(moments) = state else {
+        candle_core::bail!("amsgrad: a CPU parameter with its state on a GPU");
+    };
+    let op = FusedStep {
+        state: RefCell::new(moments),
+        coefficients,
+    };
+    param.inplace_op2(&grad.contiguous()?, &op)
+}
+
+/// One GPU parameter's update as device ops, the same arithmetic as [`update`]; the moments
+/// move to the parameter's device at its first step (fresh or resumed) and stay there.
+fn step_on_device(
+    param: &Tensor,
+    grad: &Tensor,
+    state: &mut State,
+    k: StepCoefficients,
+) -> Result<()> {
+    if grad.shape() != param.shape() {
+        candle_core::bail!(
+            "amsgrad: parameter {:?}, gradient {:?}",
+            param.dims(),
+            grad.dims()
+        );
     }
-    let mut p = param.flatten_all()?.to_vec1::<f32>()?;
-    let g = grad.flatten_all()?.to_vec1::<f32>()?;
-    check_lengths(&p, &g, state)?;
-    update(&mut p, &g, state, coefficients);
-    overwrite(param, &p)
+    if let State::Host(host) = state {
+        if host.m.len() != param.elem_count() {
+            candle_core::bail!(
+                "amsgrad: parameter has {} values, state {}",
+                param.elem_count(),
+                host.m.len()
+            );
+        }
+        let upload = |v: &[f32]| Tensor::from_slice(v, param.shape(), param.device());
+        *state = State::Device {
+            m: upload(&host.m)?,
+            v: upload(&host.v)?,
+            v_max: upload(&host.v_max)?,
+        };
+    }
+    let State::Device { m, v, v_max } = state else {
+        unreachable!("the state was just moved to the device")
+    };
+    let g = grad.affine(f64::from(k.grad_scale), 0.0)?;
+    *m = (m.affine(f64::from(k.beta1), 0.0)? + g.affine(f64::from(k.one_minus_beta1), 0.0)?)?;
+    *v = (v.affine(f64::from(k.beta2), 0.0)?
+        + g.sqr()?.affine(f64::from(k.one_minus_beta2), 0.0)?)?;
+    *v_max = v_max.maximum(&*v)?;
+    let denom = v_max
+        .sqrt()?
+        .affine(1.0 / f64::from(k.bias_correction2_sqrt), f64::from(k.eps))?;
+    let step = (&*m / denom)?.affine(f64::from(k.step_size), 0.0)?;
+    param.slice_set(&(param.detach() - step)?, 0, 0)
 }
 
 /// The global L2 norm of all gradients together, as PyTorch's `clip_grad_norm_` measures it.
@@ -243,13 +322,22 @@ pub fn grad_norm(grads: &[Option<Tensor>]) -> Result<f64> {
     let squares =
         |values: &[f32]| -> f64 { values.iter().map(|&x| f64::from(x) * f64::from(x)).sum() };
     let mut sum = 0.0f64;
+    let mut on_device = Vec::new();
     for grad in grads.iter().flatten() {
         let grad = grad.contiguous()?;
         let (storage, layout) = grad.storage_and_layout();
-        sum += match &*storage {
-            Storage::Cpu(cpu) => squares(f32_slice(cpu, layout)?),
-            _ => squares(&grad.flatten_all()?.to_vec1::<f32>()?),
-        };
+        match &*storage {
+            Storage::Cpu(cpu) => sum += squares(f32_slice(cpu, layout)?),
+            _ => on_device.push(grad.sqr()?.sum_all()?),
+        }
+    }
+    if !on_device.is_empty() {
+        // Summed on the device (in f32); one scalar comes down.
+        sum += f64::from(
+            Tensor::stack(&on_device, 0)?
+                .sum_all()?
+                .to_scalar::<f32>()?,
+        );
     }
     Ok(sum.sqrt())
 }
@@ -282,28 +370,33 @@ mod tests {
     ///   = [0.8330277, −0.8330277]. (With v instead of v_max it would be 0.8329984.)
     #[test]
     fn two_amsgrad_steps_worked_by_hand() {
-        let device = Device::Cpu;
-        let p = Var::new(&[1.0f32, -1.0], &device).unwrap();
+        for device in model::testing::devices("two_amsgrad_steps_worked_by_hand") {
+            two_steps_by_hand_on(&device);
+        }
+    }
+
+    fn two_steps_by_hand_on(device: &Device) {
+        let p = Var::new(&[1.0f32, -1.0], device).unwrap();
         let params = [p.as_tensor().clone()];
         let config = AmsGradConfig {
             lr: 0.1,
             ..AmsGradConfig::default()
         };
         let mut opt = AmsGrad::new([2], config);
-        let g1 = Tensor::new(&[0.5f32, -2.0], &device).unwrap();
+        let g1 = Tensor::new(&[0.5f32, -2.0], device).unwrap();
         opt.step(&params, &[Some(g1)], 1.0).unwrap();
         let after1 = values(p.as_tensor());
         assert!(
             (after1[0] - 0.9).abs() < 1e-6 && (after1[1] + 0.9).abs() < 1e-6,
             "{after1:?}"
         );
-        assert_eq!(opt.moments()[0].v_max, opt.moments()[0].v);
-        let g2 = Tensor::new(&[0.0f32, 0.0], &device).unwrap();
+        assert_eq!(opt.moments().unwrap()[0].v_max, opt.moments().unwrap()[0].v);
+        let g2 = Tensor::new(&[0.0f32, 0.0], device).unwrap();
         opt.step(&params, &[Some(g2)], 1.0).unwrap();
         let after2 = values(p.as_tensor());
         assert!((after2[0] - 0.833_027_7).abs() < 2e-6, "{after2:?}");
         assert!((after2[1] + 0.833_027_7).abs() < 2e-6, "{after2:?}");
-        let state = &opt.moments()[0];
+        let state = &opt.moments().unwrap()[0];
         assert!((state.v_max[0] - 0.00025).abs() < 1e-10 && state.v[0] < state.v_max[0]);
         assert!((state.m[1] + 0.18).abs() < 1e-6);
         assert_eq!(opt.steps(), 2);
@@ -320,7 +413,7 @@ mod tests {
         opt.step(&params, &[Some(g), None], 1.0).unwrap();
         assert!(values(a.as_tensor())[0] < 1.0);
         assert_eq!(values(b.as_tensor()), [2.0]);
-        assert_eq!(opt.moments()[1].m, [0.0]);
+        assert_eq!(opt.moments().unwrap()[1].m, [0.0]);
     }
 
     /// Gradients [3, 4] and [12]: global norm √(9 + 16 + 144) = 13. Clipped at 10 every
@@ -339,40 +432,46 @@ mod tests {
         assert_eq!(clip_coefficient(norm, 20.0), 1.0);
     }
 
-    /// The path for parameters off the CPU (host copies) gives the fused path's bits.
+    /// On the GPU (where there is one) three steps, one of them clipped, give the fused CPU
+    /// path's parameters and moments to float rounding.
     #[test]
-    fn the_host_path_matches_the_fused_path() {
-        let device = Device::Cpu;
+    fn the_gpu_step_matches_the_cpu_step() {
+        let Some(gpu) = model::testing::gpu("the_gpu_step_matches_the_cpu_step") else {
+            return;
+        };
         let config = AmsGradConfig {
             lr: 0.01,
             ..AmsGradConfig::default()
         };
-        let run = |fused: bool| {
-            let p = Var::new(&[0.3f32, -0.7, 1.1, 0.0], &device).unwrap();
+        let run = |device: &Device| {
+            let p = Var::new(&[0.3f32, -0.7, 1.1, 0.0], device).unwrap();
             let mut opt = AmsGrad::new([4], config);
-            for g in [[2.0f32, -1.0, 0.5, 0.0], [0.1, 0.2, -3.0, 1.0]] {
-                let g = Tensor::new(&g, &device).unwrap();
-                opt.steps += 1;
-                let t = opt.steps as i32;
-                let k = StepCoefficients {
-                    beta1: 0.9,
-                    beta2: 0.999,
-                    one_minus_beta1: 0.1,
-                    one_minus_beta2: 0.001,
-                    step_size: (0.01 / (1.0 - 0.9f64.powi(t))) as f32,
-                    bias_correction2_sqrt: (1.0 - 0.999f64.powi(t)).sqrt() as f32,
-                    eps: 1e-8,
-                    grad_scale: 0.5,
-                };
-                step_param(p.as_tensor(), &g, &mut opt.moments[0], k, fused).unwrap();
+            for (g, scale) in [
+                ([2.0f32, -1.0, 0.5, 0.0], 1.0),
+                ([0.1, 0.2, -3.0, 1.0], 0.5),
+                ([0.0, 0.0, 0.0, 0.0], 1.0),
+            ] {
+                let g = Tensor::new(&g, device).unwrap();
+                opt.step(&[p.as_tensor().clone()], &[Some(g)], scale)
+                    .unwrap();
             }
-            (values(p.as_tensor()), opt)
+            let moments = opt.moments().unwrap().remove(0);
+            (values(p.as_tensor()), moments)
         };
-        let (a, opt_a) = run(true);
-        let (b, opt_b) = run(false);
-        assert_ne!(a, [0.3, -0.7, 1.1, 0.0]);
-        assert_eq!(a, b);
-        assert_eq!(opt_a, opt_b);
+        let (p_cpu, m_cpu) = run(&Device::Cpu);
+        let (p_gpu, m_gpu) = run(&gpu);
+        let close = |a: &[f32], b: &[f32], what: &str| {
+            for (x, y) in a.iter().zip(b) {
+                assert!(
+                    (x - y).abs() <= 1e-6 * x.abs().max(1e-3),
+                    "{what}: {a:?} vs {b:?}"
+                );
+            }
+        };
+        close(&p_cpu, &p_gpu, "parameters");
+        close(&m_cpu.m, &m_gpu.m, "m");
+        close(&m_cpu.v, &m_gpu.v, "v");
+        close(&m_cpu.v_max, &m_gpu.v_max, "v_max");
     }
 
     /// A step with a gradient scale equals a step on gradients scaled beforehand.

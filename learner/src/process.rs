@@ -30,6 +30,7 @@ use tracing::{info, warn};
 use crate::checkpoint::{self, Counters};
 use crate::optim::AmsGradConfig;
 use crate::train::{Episode, SupconBatch, Trainer, UpdateStats};
+use model::runtime::DeviceKind;
 use model::{ModelConfig, Policy, SeededInit};
 
 /// What `learner run` is told.
@@ -58,6 +59,8 @@ pub struct LearnerOptions {
     pub seed: u64,
     /// Continue from the run directory's newest checkpoint.
     pub resume: bool,
+    /// Where the training maths runs.
+    pub device: DeviceKind,
 }
 
 /// The learner's configuration file in the run directory.
@@ -73,6 +76,8 @@ pub const CSV_HEADER: &str = "unix_time,updates,episodes,weights_version,episode
                               policy_lag_max,training_success,supcon_share,update_ms";
 const REPORT_EVERY: Duration = Duration::from_secs(5);
 const SUPCON_TIMEOUT: Duration = Duration::from_secs(2);
+/// The shortest time between two weight broadcasts of a GPU learner.
+const BROADCAST_EVERY_GPU: Duration = Duration::from_millis(10);
 
 /// Whether [`starting_point`] may change the run directory: a `--check` only looks.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -88,7 +93,7 @@ pub enum Damaged {
 /// one that has none.
 pub fn starting_point(options: &LearnerOptions, damaged: Damaged) -> Result<(Trainer, Counters)> {
     let config = ModelConfig::paper(options.map.targets().len());
-    let device = model::runtime::training_device()?;
+    let device = options.device.open()?;
     let policy = Policy::new(&config, SeededInit::var_builder(options.seed, &device))?;
     let mut trainer = Trainer::new(policy, AmsGradConfig::default());
     trainer.max_grad_norm = options.max_grad_norm;
@@ -326,6 +331,7 @@ pub fn run(options: LearnerOptions) -> Result<()> {
         counters.weights_version = 1;
     }
     publish(&trainer, &counters)?;
+    let mut last_publish = Instant::now();
     info!(
         "learning {} ({} parameters, SupCon {}), {} episode(s) per step, budget {}",
         options.map,
@@ -451,7 +457,13 @@ pub fn run(options: LearnerOptions) -> Result<()> {
             interval.steps += c.actions.len() as u64;
         }
         counters.weights_version += 1;
-        publish(&trainer, &counters)?;
+        // On the CPU every update is broadcast. A GPU learner can step far more often than
+        // actors start episodes (they take new weights per episode), so its weights come to the
+        // host at most every BROADCAST_EVERY_GPU; the versions in between are skipped.
+        if device.is_cpu() || last_publish.elapsed() >= BROADCAST_EVERY_GPU {
+            publish(&trainer, &counters)?;
+            last_publish = Instant::now();
+        }
         interval.update_s += started.elapsed().as_secs_f64();
         interval.updates += batch.len() as u64;
         interval.supcon_steps += 1;

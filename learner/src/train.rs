@@ -309,6 +309,58 @@ mod tests {
         assert_ne!(two_steps(Some(0.1)).0, unclipped, "a clip below the norm");
     }
 
+    /// On the GPU (where there is one) the losses and every parameter's gradient of an update
+    /// match the CPU's fused path to float rounding: the stock conv block, the step-by-step
+    /// LSTM and the losses, all on the device.
+    #[test]
+    fn the_gpu_gradients_match_the_cpu_gradients() {
+        let Some(gpu) = model::testing::gpu("the_gpu_gradients_match_the_cpu_gradients") else {
+            return;
+        };
+        let cpu = Trainer::new(policy(8), AmsGradConfig::default());
+        let on_gpu = Trainer::new(
+            Policy::new(
+                &model::ModelConfig::paper(4),
+                model::SeededInit::var_builder(8, &gpu),
+            )
+            .unwrap(),
+            AmsGradConfig::default(),
+        );
+        let batch = Batch::new();
+        let moved = Batch {
+            stacks: batch.stacks.to_device(&gpu).unwrap(),
+            goals: batch.goals.to_device(&gpu).unwrap(),
+            ..Batch::new()
+        };
+        let (g_cpu, s_cpu) = cpu
+            .gradients(&[batch.episode()], Some(&batch.supcon()))
+            .unwrap();
+        let (g_gpu, s_gpu) = on_gpu
+            .gradients(&[moved.episode()], Some(&moved.supcon()))
+            .unwrap();
+        assert!(
+            (s_cpu.total - s_gpu.total).abs() < 1e-4 * s_cpu.total.abs(),
+            "{s_cpu:?} vs {s_gpu:?}"
+        );
+        for (((name, _), a), b) in cpu.policy.params().iter().zip(&g_cpu).zip(&g_gpu) {
+            let flat = |g: &Option<Tensor>| {
+                g.as_ref()
+                    .unwrap()
+                    .flatten_all()
+                    .unwrap()
+                    .to_vec1::<f32>()
+                    .unwrap()
+            };
+            let (a, b) = (flat(a), flat(b));
+            let scale = a.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+            let diff = model::testing::max_abs_diff(&a, &b);
+            assert!(
+                diff <= 1e-3 * scale,
+                "{name}: differs by {diff} (scale {scale})"
+            );
+        }
+    }
+
     #[test]
     fn an_update_without_data_is_an_error() {
         let trainer = Trainer::new(policy(6), AmsGradConfig::default());

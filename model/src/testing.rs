@@ -42,3 +42,24 @@ pub fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
         .map(|(x, y)| (x - y).abs())
         .fold(0.0, f32::max)
 }
+
+/// GPU 0 for the tests that check the GPU path against the CPU one, or `None`, saying on
+/// stderr why those tests skip (a build without the `cuda` feature, or no GPU).
+pub fn gpu(test: &str) -> Option<Device> {
+    if !cfg!(feature = "cuda") {
+        eprintln!("{test}: skipped, built without the cuda feature");
+        return None;
+    }
+    match crate::runtime::DeviceKind::Cuda.open() {
+        Ok(device) => Some(device),
+        Err(e) => {
+            eprintln!("{test}: skipped, no GPU ({e})");
+            None
+        }
+    }
+}
+
+/// The CPU, and GPU 0 where [`gpu`] finds one: the devices a numerical test runs on.
+pub fn devices(test: &str) -> Vec<Device> {
+    std::iter::once(Device::Cpu).chain(gpu(test)).collect()
+}
