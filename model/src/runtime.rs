@@ -55,7 +55,10 @@ impl DeviceKind {
                     .to_string(),
             )),
             DeviceKind::Cuda => candle_core::Device::new_cuda(0).map_err(|e| {
-                candle_core::Error::Msg(format!("--device cuda: cannot open GPU 0: {e}"))
+                // The first line: the driver's error without candle's backtrace.
+                let why = e.to_string();
+                let why = why.lines().next().unwrap_or("unknown error");
+                candle_core::Error::Msg(format!("--device cuda: cannot open GPU 0: {why}"))
             }),
         }
     }

@@ -46,20 +46,26 @@ pub fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
 /// GPU 0 for the tests that check the GPU path against the CPU one, or `None`, saying on
 /// stderr why those tests skip (a build without the `cuda` feature, or no GPU).
 pub fn gpu(test: &str) -> Option<Device> {
+    gpu_or_say(test, "skipped")
+}
+
+/// The CPU, and GPU 0 where there is one: the devices a numerical test runs on.
+pub fn devices(test: &str) -> Vec<Device> {
+    std::iter::once(Device::Cpu)
+        .chain(gpu_or_say(test, "ran on the CPU only"))
+        .collect()
+}
+
+fn gpu_or_say(test: &str, outcome: &str) -> Option<Device> {
     if !cfg!(feature = "cuda") {
-        eprintln!("{test}: skipped, built without the cuda feature");
+        eprintln!("{test}: {outcome}, built without the cuda feature");
         return None;
     }
     match crate::runtime::DeviceKind::Cuda.open() {
         Ok(device) => Some(device),
         Err(e) => {
-            eprintln!("{test}: skipped, no GPU ({e})");
+            eprintln!("{test}: {outcome}, no GPU ({e})");
             None
         }
     }
-}
-
-/// The CPU, and GPU 0 where [`gpu`] finds one: the devices a numerical test runs on.
-pub fn devices(test: &str) -> Vec<Device> {
-    std::iter::once(Device::Cpu).chain(gpu(test)).collect()
 }
