@@ -4,7 +4,7 @@
 # process boundary measured on its own (rollouts over shared memory against a Unix socket with
 # bincode, the weights broadcast to 20 processes).
 #
-#   deploy/bench.sh [--seconds 60] [--actors "2 4 8 20"] [--bin-dir DIR]
+#   deploy/bench.sh [--seconds 60] [--actors "2 4 8 20"] [--learner-threads 1] [--bin-dir DIR]
 #
 # Each row is a fresh run.sh run of --seconds (warm-up included); rates are the means of
 # learner.csv's rows after the first 10 s of training. "learner busy" is the share of wall time
@@ -14,6 +14,7 @@ set -euo pipefail
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"
 SECS=60
 COUNTS="2 4 8 20"
+THREADS=1
 BIN=""
 die() {
     echo "bench.sh: $*" >&2
@@ -23,6 +24,7 @@ while [[ $# -gt 0 ]]; do
     case "$1" in
     --seconds) [[ "${2:-}" =~ ^[1-9][0-9]*$ ]] || die "--seconds takes a whole number"; SECS="$2"; shift 2 ;;
     --actors) [[ "${2:-}" =~ ^[0-9\ ]+$ ]] || die "--actors takes counts such as \"2 4 8\""; COUNTS="$2"; shift 2 ;;
+    --learner-threads) [[ "${2:-}" =~ ^[1-9][0-9]?$ ]] || die "--learner-threads takes a whole number"; THREADS="$2"; shift 2 ;;
     --bin-dir) BIN="${2:-}"; shift 2 ;;
     -h | --help) sed -n 2,12p "$0"; exit 0 ;;
     *) die "unknown option \`$1\`" ;;
@@ -35,23 +37,26 @@ fi
 
 to_seconds() { date -d "$1" +%s.%N; }
 
-BOUND=$(RAYON_NUM_THREADS=1 "$BIN/learner" bench --threads 1 --reps 10 --json |
+BOUND=$("$BIN/learner" bench --threads "$THREADS" --reps 10 --json |
     awk '/"combined update"/ { found = 1 } found && /"per_s"/ { gsub(/[^0-9.]/, "", $2); print $2; exit }')
-printf 'learner-alone bound (learner bench, 1 thread): %.1f updates/s\n\n' "$BOUND"
+printf 'learner-alone bound (learner bench, %d thread(s)): %.1f updates/s\n\n' "$THREADS" "$BOUND"
 printf '%7s %10s %10s %12s %10s %11s %14s %9s %7s\n' actors "warm-up s" updates/s "env steps/s" \
     frames/s "of bound" "learner busy" "infer ms" lag
 
 for n in $COUNTS; do
     work=$(mktemp -d)
-    "$ROOT/deploy/run.sh" --bin-dir "$BIN" --actors "$n" --updates 0 --wall-clock "${SECS}s" \
+    "$ROOT/deploy/run.sh" --bin-dir "$BIN" --actors "$n" --learner-threads "$THREADS" \
+        --updates 0 --wall-clock "${SECS}s" \
         --run-dir "$work/run" --prefix "bench$$-$n" --eval-episodes 1 >"$work/log" 2>&1 ||
         die "the run with $n actors failed (log: $work/log)"
     serving=$(grep -m1 '\[daemon\].*serving run' "$work/log" | awk '{print $2}')
     warm=$(grep -m1 '\[daemon\].*warm-up done' "$work/log" | awk '{print $2}')
     warmup=$(awk -v a="$(to_seconds "$serving")" -v b="$(to_seconds "$warm")" 'BEGIN { print b - a }')
-    # learner.csv: updates,episodes_per_s(5),env_steps_per_s(6),policy_lag_mean(13),update_ms(17)
-    read -r ups steps busy lag < <(awk -F, -v skip=2 'NR > 1 + skip && $5 > 0 {
-            n++; u += $5; s += $6; b += $5 * $17 / 1000; l += $13 }
+    # learner.csv's columns by their header names, the rows after the first `skip`.
+    read -r ups steps busy lag < <(awk -F, -v skip=2 'NR == 1 { for (i = 1; i <= NF; i++) c[$i] = i; next }
+        NR > 1 + skip && $c["episodes_per_s"] > 0 {
+            n++; u += $c["episodes_per_s"]; s += $c["env_steps_per_s"]
+            b += $c["episodes_per_s"] * $c["update_ms"] / 1000; l += $c["policy_lag_mean"] }
         END { if (n) printf "%.2f %.0f %.1f %.1f\n", u / n, s / n, 100 * b / n, l / n;
               else print "0 0 0 0" }' "$work/run/learner.csv")
     infer=$(grep -o 'inference [0-9.]* ms/step' "$work/log" | awk '{ s += $2; n++ }
