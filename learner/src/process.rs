@@ -364,7 +364,7 @@ pub fn run(options: LearnerOptions) -> Result<()> {
             break;
         }
         // Take every waiting rollout at once, and no more until they are trained on: each
-        // actor's queue holds two, so the policy lag stays bounded by the actors' queues, and
+        // actor's queue holds one, so the policy lag stays bounded by the actors' queues, and
         // no actor's queue is served before another's.
         let mut draining = pending.len() < options.episodes_per_step;
         while draining {

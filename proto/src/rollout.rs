@@ -96,7 +96,7 @@ pub fn open_service<S: iceoryx2::service::Service>(
     let shape = PubSubShape {
         publishers: MAX_ACTORS + EXTRA_SUBSCRIBERS,
         subscribers: 2,
-        buffer: 2,
+        buffer: 1,
         history: 0,
         safe_overflow: false,
     };
