@@ -14,7 +14,8 @@
 
 #[cfg(target_arch = "x86_64")]
 use std::arch::x86_64::{
-    _mm512_fmadd_ps, _mm512_loadu_ps, _mm512_set1_ps, _mm512_setzero_ps, _mm512_storeu_ps,
+    _mm512_add_ps, _mm512_fmadd_ps, _mm512_loadu_ps, _mm512_set1_ps, _mm512_setzero_ps,
+    _mm512_storeu_ps,
 };
 
 /// Output positions (forward) or kernel rows (kernel gradient) in one register tile.
@@ -51,6 +52,11 @@ impl Conv {
         return shape_fits && std::arch::is_x86_feature_detected!("avx512f");
         #[cfg(not(target_arch = "x86_64"))]
         return false;
+    }
+
+    /// Whether [`input_grad`] runs this layer on this CPU (input channels a multiple of 16).
+    pub fn direct_input(&self) -> bool {
+        self.direct() && self.c_in.is_multiple_of(16)
     }
 
     /// Each output position's first value in the padded input (kernel row 0, column 0).
@@ -91,6 +97,16 @@ pub fn pad<T: Copy>(image: &[T], conv: Conv, out: &mut [f32], value: impl Fn(T) 
     }
 }
 
+/// The interior of a padded image `[2·S_out + 1, 2·S_out + 1, C]` back to `[S, S, C]`.
+pub fn unpad(padded: &[f32], conv: Conv, image: &mut [f32]) {
+    let (s, c, side) = (conv.side_in, conv.c_in, conv.padded_side());
+    let rows = s.min(side - 1);
+    for (r, line) in image.chunks_exact_mut(s * c).take(rows).enumerate() {
+        let src = &padded[((r + 1) * side + 1) * c..];
+        line.copy_from_slice(&src[..s * c]);
+    }
+}
+
 /// `out[q, co] = Σ_{kh, kw, ci} padded[2·oh + kh, 2·ow + kw, ci] · kernel[(kh·3 + kw)·C_in + ci, co]`
 /// for one sample (`q = oh·S_out + ow`; `kernel` as im2col's gemm operand, `[9·C_in, C_out]`).
 pub fn forward(padded: &[f32], kernel: &[f32], conv: Conv, out: &mut [f32]) {
@@ -115,6 +131,72 @@ pub fn kernel_grad(padded: &[f32], dy: &[f32], conv: Conv, grad: &mut [f32]) {
         match conv.c_out {
             32 => kernel_grad_avx512::<2>(padded, dy, conv, grad),
             _ => kernel_grad_avx512::<4>(padded, dy, conv, grad),
+        }
+    }
+}
+
+/// `grad[2·oh + kh, 2·ow + kw, ci] += Σ_co dy[q, co] · kernel[(kh·3 + kw)·C_in + ci, co]` for
+/// one sample: the gradient of the padded input, accumulated. `kernel_t` is the kernel
+/// transposed, `[C_out, 9·C_in]`.
+pub fn input_grad(dy: &[f32], kernel_t: &[f32], conv: Conv, grad: &mut [f32]) {
+    conv.check(grad, dy, kernel_t);
+    assert!(conv.direct_input(), "input_grad cannot run {conv:?} here");
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: `check` asserted AVX-512F and the lengths every offset below stays within.
+    unsafe {
+        input_grad_avx512(dy, kernel_t, conv, grad)
+    }
+}
+
+/// [`input_grad`]: per tile of 6 positions and 48 consecutive values of a kernel row, the
+/// products summed over the output channels in registers, then added to the padded gradient
+/// one position after another (neighbouring positions share a column).
+///
+/// # Safety
+/// As [`forward_avx512`], and `C_in` a multiple of 16.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn input_grad_avx512(dy: &[f32], kernel_t: &[f32], conv: Conv, grad: &mut [f32]) {
+    const V: usize = 3;
+    let row = conv.padded_side() * conv.c_in;
+    let span = 3 * conv.c_in;
+    let k_len = 9 * conv.c_in;
+    let c_out = conv.c_out;
+    let bases = conv.bases();
+    let (d, w, g) = (dy.as_ptr(), kernel_t.as_ptr(), grad.as_mut_ptr());
+    for q0 in (0..bases.len()).step_by(TILE) {
+        let n = (bases.len() - q0).min(TILE);
+        let rows: [usize; TILE] = std::array::from_fn(|i| q0 + i.min(n - 1));
+        for kh in 0..3 {
+            // span = 3·C_in is a multiple of 48 (C_in a multiple of 16).
+            for j0 in (0..span).step_by(16 * V) {
+                let k0 = kh * span + j0;
+                let mut acc = [[_mm512_setzero_ps(); V]; TILE];
+                for co in 0..c_out {
+                    // SAFETY (all pointer accesses): co < C_out rows of 9·C_in values, k0 + 48
+                    // ≤ 9·C_in; rows < positions of dy; every base plus two padded rows plus a
+                    // span stays inside the padded image.
+                    let mut wv = [_mm512_setzero_ps(); V];
+                    for (v, wv) in wv.iter_mut().enumerate() {
+                        *wv = unsafe { _mm512_loadu_ps(w.add(co * k_len + k0 + 16 * v)) };
+                    }
+                    for (acc, &q) in acc.iter_mut().zip(&rows) {
+                        let xv = _mm512_set1_ps(unsafe { *d.add(q * c_out + co) });
+                        for (a, &wv) in acc.iter_mut().zip(&wv) {
+                            *a = _mm512_fmadd_ps(xv, wv, *a);
+                        }
+                    }
+                }
+                for (acc, &base) in acc.iter().zip(&bases[q0..]).take(n) {
+                    let dst = unsafe { g.add(base + kh * row + j0) };
+                    for (v, &a) in acc.iter().enumerate() {
+                        unsafe {
+                            let sum = _mm512_add_ps(_mm512_loadu_ps(dst.add(16 * v)), a);
+                            _mm512_storeu_ps(dst.add(16 * v), sum);
+                        }
+                    }
+                }
+            }
         }
     }
 }
@@ -225,10 +307,16 @@ mod tests {
 
     /// The direct sums written out in f64, position by position, border zeros by index checks
     /// (not through the padded copy).
-    fn reference(image: &[f32], kernel: &[f32], dy: &[f32], conv: Conv) -> (Vec<f64>, Vec<f64>) {
+    fn reference(
+        image: &[f32],
+        kernel: &[f32],
+        dy: &[f32],
+        conv: Conv,
+    ) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
         let (s, so, ci_n, co_n) = (conv.side_in, conv.side_out, conv.c_in, conv.c_out);
         let mut out = vec![0.0; so * so * co_n];
         let mut grad = vec![0.0; 9 * ci_n * co_n];
+        let mut input = vec![0.0; s * s * ci_n];
         for q in 0..so * so {
             let (oh, ow) = (q / so, q % so);
             for kh in 0..3 {
@@ -240,19 +328,23 @@ mod tests {
                     for ci in 0..ci_n {
                         let x = f64::from(image[(ih as usize * s + iw as usize) * ci_n + ci]);
                         let k = (kh * 3 + kw) * ci_n + ci;
+                        let at = (ih as usize * s + iw as usize) * ci_n + ci;
                         for co in 0..co_n {
                             out[q * co_n + co] += x * f64::from(kernel[k * co_n + co]);
                             grad[k * co_n + co] += x * f64::from(dy[q * co_n + co]);
+                            input[at] +=
+                                f64::from(dy[q * co_n + co]) * f64::from(kernel[k * co_n + co]);
                         }
                     }
                 }
             }
         }
-        (out, grad)
+        (out, grad, input)
     }
 
     /// Every layer shape of the paper's block, with the kernel gradient accumulated onto a
-    /// non-zero start, against the f64 sums.
+    /// non-zero start, and the input gradient of the layers that have one, against the f64
+    /// sums.
     #[test]
     fn the_direct_kernels_match_the_sums_in_f64() {
         for (i, conv) in [
@@ -286,7 +378,25 @@ mod tests {
             forward(&padded, &kernel, conv, &mut out);
             let mut grad = start.clone();
             kernel_grad(&padded, &dy, conv, &mut grad);
-            let (want_out, want_grad) = reference(&image, &kernel, &dy, conv);
+            let (want_out, want_grad, want_input) = reference(&image, &kernel, &dy, conv);
+            if conv.direct_input() {
+                let mut kernel_t = vec![0.0; kernel.len()];
+                for (k, row) in kernel.chunks_exact(conv.c_out).enumerate() {
+                    for (co, &v) in row.iter().enumerate() {
+                        kernel_t[co * 9 * conv.c_in + k] = v;
+                    }
+                }
+                let mut d_padded = vec![0.0; conv.padded_len()];
+                input_grad(&dy, &kernel_t, conv, &mut d_padded);
+                let mut d_input = vec![f32::NAN; image.len()];
+                unpad(&d_padded, conv, &mut d_input);
+                for (got, want) in d_input.iter().zip(&want_input) {
+                    assert!(
+                        (f64::from(*got) - want).abs() < 1e-4,
+                        "{conv:?}: {got} vs {want}"
+                    );
+                }
+            }
             for (got, want) in out.iter().zip(&want_out) {
                 assert!(
                     (f64::from(*got) - want).abs() < 1e-4,

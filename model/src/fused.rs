@@ -581,26 +581,50 @@ impl ConvBlockOp {
             if l == 0 {
                 break;
             }
-            // Input gradient: dy · Wᵀ, [N·P, C] · [C, K], then col2im.
-            let w = kernel_to_gemm(&params[offset..offset + c * k], *g);
-            let mut d_cols = take(n * p * k);
-            matmul(
-                &mut d_cols,
-                n * p,
-                k,
-                c,
-                View::row_major(&grad, c),
-                View::transposed(&w, c),
-            );
-            let mut d_input = take(n * g.side_in * g.side_in * g.c_in);
+            // Input gradient: dy · Wᵀ, [N·P, C] · [C, K], then col2im; or on the direct path
+            // summed into a padded image per sample and its interior kept.
             let image_len = g.side_in * g.side_in * g.c_in;
-            for (image, chunk) in d_input
-                .chunks_exact_mut(image_len)
-                .zip(d_cols.chunks_exact(p * k))
-            {
-                col2im(chunk, *g, image);
+            let mut d_input = take(n * image_len);
+            if self.direct[l] && g.conv().direct_input() {
+                let kernel_t = &params[offset..offset + c * k];
+                // The parameter [C_out, C_in, 3, 3] as [C_out, 9·C_in], kernel row, kernel
+                // column, input channel: the transpose of the gemm operand.
+                let w = kernel_to_gemm(kernel_t, *g);
+                let mut w_t = vec![0.0; k * c];
+                for (kk, row) in w.chunks_exact(c).enumerate() {
+                    for (co, &v) in row.iter().enumerate() {
+                        w_t[co * k + kk] = v;
+                    }
+                }
+                let mut padded = take(g.conv().padded_len());
+                for (image, dy) in d_input
+                    .chunks_exact_mut(image_len)
+                    .zip(grad.chunks_exact(p * c))
+                {
+                    padded.fill(0.0);
+                    direct::input_grad(dy, &w_t, g.conv(), &mut padded);
+                    direct::unpad(&padded, g.conv(), image);
+                }
+                give(padded);
+            } else {
+                let w = kernel_to_gemm(&params[offset..offset + c * k], *g);
+                let mut d_cols = take(n * p * k);
+                matmul(
+                    &mut d_cols,
+                    n * p,
+                    k,
+                    c,
+                    View::row_major(&grad, c),
+                    View::transposed(&w, c),
+                );
+                for (image, chunk) in d_input
+                    .chunks_exact_mut(image_len)
+                    .zip(d_cols.chunks_exact(p * k))
+                {
+                    col2im(chunk, *g, image);
+                }
+                give(d_cols);
             }
-            give(d_cols);
             give(std::mem::replace(&mut grad, d_input));
         }
         give(grad);
