@@ -21,7 +21,7 @@ usage: deploy/run.sh [options]
   --updates N             stop after N learner updates (default 400000, the paper's L-SA
                           budget; 0: until stopped)
   --wall-clock T          also stop after T of training: 45s, 30m, 2h
-  --actors N              actor processes (default: 2 per core)
+  --actors N              actor processes (default: 1 per core)
   --actors-per-core K     actor processes per core
   --envs K                episodes each actor plays side by side (default 1)
   --learner-threads N     threads of the learner's matrix products (default 1)
@@ -53,7 +53,7 @@ METHOD=lsa
 UPDATES=400000
 WALL=""
 ACTORS=""
-PER_CORE=2
+PER_CORE=1
 ENVS=1
 LEARNER_THREADS=1
 DEVICE=cpu
