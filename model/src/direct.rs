@@ -6,11 +6,13 @@
 //! output position and a kernel row, the three kernel columns' `3·C_in` input values are one
 //! contiguous run, so a register tile of 6 positions × `C_out` channels is a gemm microkernel
 //! whose left operand comes from six strided rows of the input. The kernel gradient is the
-//! transposed tile: 6 kernel rows × `C_out`, summed over the positions.
+//! transposed tile: 6 kernel rows × `C_out`, summed over the positions. The input gradient
+//! sums, for 6 positions × 48 values of a kernel row, the transposed kernel over the output
+//! channels and adds the tile into a padded gradient image.
 //!
 //! [`Conv::direct`] says whether a layer can run here (an x86-64 CPU with AVX-512F, 32 or 64
-//! output channels, an even number of input channels); otherwise the conv block keeps its
-//! im2col path.
+//! output channels, an even number of input channels; [`Conv::direct_input`] also wants a
+//! multiple of 16 input channels); otherwise the conv block keeps its im2col path.
 
 #[cfg(target_arch = "x86_64")]
 use std::arch::x86_64::{
@@ -80,18 +82,20 @@ impl Conv {
 /// `[2·S_out + 1, 2·S_out + 1, C]`, each value converted by `value`.
 #[inline(always)]
 pub fn pad<T: Copy>(image: &[T], conv: Conv, out: &mut [f32], value: impl Fn(T) -> f32) {
+    // The padded side is S + 1 (S even) or S + 2 (S odd): the image always fits after the
+    // first row and column.
     let (s, c, side) = (conv.side_in, conv.c_in, conv.padded_side());
-    let (rows, width) = (s.min(side - 1), s.min(side - 1) * c);
+    let width = s * c;
     let out = &mut out[..conv.padded_len()];
     // Only the border is zeroed: the top row, the rows below the image, and each image row's
     // left and right margins; the image is copied over the rest.
     out[..side * c].fill(0.0);
-    out[(rows + 1) * side * c..].fill(0.0);
-    for (r, line) in image.chunks_exact(s * c).take(rows).enumerate() {
+    out[(s + 1) * side * c..].fill(0.0);
+    for (r, line) in image.chunks_exact(width).take(s).enumerate() {
         let dst = &mut out[(r + 1) * side * c..(r + 2) * side * c];
         dst[..c].fill(0.0);
         dst[c + width..].fill(0.0);
-        for (d, &v) in dst[c..c + width].iter_mut().zip(&line[..width]) {
+        for (d, &v) in dst[c..c + width].iter_mut().zip(line) {
             *d = value(v);
         }
     }
@@ -100,8 +104,7 @@ pub fn pad<T: Copy>(image: &[T], conv: Conv, out: &mut [f32], value: impl Fn(T) 
 /// The interior of a padded image `[2·S_out + 1, 2·S_out + 1, C]` back to `[S, S, C]`.
 pub fn unpad(padded: &[f32], conv: Conv, image: &mut [f32]) {
     let (s, c, side) = (conv.side_in, conv.c_in, conv.padded_side());
-    let rows = s.min(side - 1);
-    for (r, line) in image.chunks_exact_mut(s * c).take(rows).enumerate() {
+    for (r, line) in image.chunks_exact_mut(s * c).take(s).enumerate() {
         let src = &padded[((r + 1) * side + 1) * c..];
         line.copy_from_slice(&src[..s * c]);
     }

@@ -9,6 +9,12 @@
 //! gradient as one gemm, and, for all but the first layer, the input gradient as one gemm and
 //! col2im. The observation gets no gradient: nothing needs it.
 //!
+//! On a CPU with AVX-512F the convolutions, kernel gradients and (from 16 input channels) input
+//! gradients run as the direct kernels of module `direct` instead: each layer keeps its
+//! zero-padded input in place of the im2col matrix, and no gemm or col2im is needed. The
+//! group functions are compiled for AVX-512 there as well, so their element-wise loops
+//! vectorise 16 wide.
+//!
 //! The op's arguments are the `u8` stacks and all conv-block parameters concatenated in
 //! [`crate::Policy::params`] order (conv weight, norm scale, norm shift, per layer); its output
 //! is `[N, C·3·3]`, flattened channel-major like PyTorch.
@@ -198,6 +204,20 @@ fn kernel_to_gemm(w: &[f32], g: Geometry) -> Vec<f32> {
         for ci in 0..g.c_in {
             for k in 0..9 {
                 out[(k * g.c_in + ci) * g.c_out + co] = w[(co * g.c_in + ci) * 9 + k];
+            }
+        }
+    }
+    out
+}
+
+/// The kernel `[C_out, C_in, 3, 3]` as the transpose of the gemm operand, `[C_out, 9·C_in]`
+/// (each row ordered kernel row, kernel column, input channel), for the direct input gradient.
+fn kernel_to_gemm_transposed(w: &[f32], g: Geometry) -> Vec<f32> {
+    let mut out = vec![0.0; g.k() * g.c_out];
+    for co in 0..g.c_out {
+        for ci in 0..g.c_in {
+            for k in 0..9 {
+                out[co * g.k() + k * g.c_in + ci] = w[(co * g.c_in + ci) * 9 + k];
             }
         }
     }
@@ -586,16 +606,7 @@ impl ConvBlockOp {
             let image_len = g.side_in * g.side_in * g.c_in;
             let mut d_input = take(n * image_len);
             if self.direct[l] && g.conv().direct_input() {
-                let kernel_t = &params[offset..offset + c * k];
-                // The parameter [C_out, C_in, 3, 3] as [C_out, 9·C_in], kernel row, kernel
-                // column, input channel: the transpose of the gemm operand.
-                let w = kernel_to_gemm(kernel_t, *g);
-                let mut w_t = vec![0.0; k * c];
-                for (kk, row) in w.chunks_exact(c).enumerate() {
-                    for (co, &v) in row.iter().enumerate() {
-                        w_t[co * k + kk] = v;
-                    }
-                }
+                let w_t = kernel_to_gemm_transposed(&params[offset..offset + c * k], *g);
                 let mut padded = take(g.conv().padded_len());
                 for (image, dy) in d_input
                     .chunks_exact_mut(image_len)
