@@ -213,6 +213,23 @@ impl AmsGrad {
         self.states.iter().map(State::to_host).collect()
     }
 
+    /// Counts a step and returns its scalars.
+    fn next_step(&mut self, grad_scale: f64) -> StepCoefficients {
+        self.steps += 1;
+        let c = self.config;
+        let t = self.steps as i32;
+        StepCoefficients {
+            beta1: c.beta1 as f32,
+            beta2: c.beta2 as f32,
+            one_minus_beta1: (1.0 - c.beta1) as f32,
+            one_minus_beta2: (1.0 - c.beta2) as f32,
+            step_size: (c.lr / (1.0 - c.beta1.powi(t))) as f32,
+            bias_correction2_sqrt: (1.0 - c.beta2.powi(t)).sqrt() as f32,
+            eps: c.eps as f32,
+            grad_scale: grad_scale as f32,
+        }
+    }
+
     /// One step over all parameters, in place. `grads[i]` is the gradient of `params[i]`
     /// (`None` leaves that parameter and its state untouched, as PyTorch skips a parameter
     /// without a gradient); every gradient is multiplied by `grad_scale` first.
@@ -230,19 +247,7 @@ impl AmsGrad {
                 self.states.len()
             );
         }
-        self.steps += 1;
-        let c = self.config;
-        let t = self.steps as i32;
-        let coefficients = StepCoefficients {
-            beta1: c.beta1 as f32,
-            beta2: c.beta2 as f32,
-            one_minus_beta1: (1.0 - c.beta1) as f32,
-            one_minus_beta2: (1.0 - c.beta2) as f32,
-            step_size: (c.lr / (1.0 - c.beta1.powi(t))) as f32,
-            bias_correction2_sqrt: (1.0 - c.beta2.powi(t)).sqrt() as f32,
-            eps: c.eps as f32,
-            grad_scale: grad_scale as f32,
-        };
+        let coefficients = self.next_step(grad_scale);
         for ((param, grad), state) in params.iter().zip(grads).zip(&mut self.states) {
             let Some(grad) = grad else { continue };
             if param.device().is_cpu() {
@@ -432,34 +437,36 @@ mod tests {
         assert_eq!(clip_coefficient(norm, 20.0), 1.0);
     }
 
-    /// On the GPU (where there is one) three steps, one of them clipped, give the fused CPU
-    /// path's parameters and moments to float rounding.
-    #[test]
-    fn the_gpu_step_matches_the_cpu_step() {
-        let Some(gpu) = model::testing::gpu("the_gpu_step_matches_the_cpu_step") else {
-            return;
-        };
+    /// Three steps (one with its gradient scaled) on a parameter on `device`, through the
+    /// device ops or (on the CPU) the fused op: the parameter and its moments after them.
+    fn three_steps(device: &Device, device_ops: bool) -> (Vec<f32>, Moments) {
         let config = AmsGradConfig {
             lr: 0.01,
             ..AmsGradConfig::default()
         };
-        let run = |device: &Device| {
-            let p = Var::new(&[0.3f32, -0.7, 1.1, 0.0], device).unwrap();
-            let mut opt = AmsGrad::new([4], config);
-            for (g, scale) in [
-                ([2.0f32, -1.0, 0.5, 0.0], 1.0),
-                ([0.1, 0.2, -3.0, 1.0], 0.5),
-                ([0.0, 0.0, 0.0, 0.0], 1.0),
-            ] {
-                let g = Tensor::new(&g, device).unwrap();
-                opt.step(&[p.as_tensor().clone()], &[Some(g)], scale)
-                    .unwrap();
+        let p = Var::new(&[0.3f32, -0.7, 1.1, 0.0], device).unwrap();
+        let mut opt = AmsGrad::new([4], config);
+        for (g, scale) in [
+            ([2.0f32, -1.0, 0.5, 0.0], 1.0),
+            ([0.1, 0.2, -3.0, 1.0], 0.5),
+            ([0.0, 0.0, 0.0, 0.0], 1.0),
+        ] {
+            let g = Tensor::new(&g, device).unwrap();
+            let k = opt.next_step(scale);
+            let state = &mut opt.states[0];
+            if device_ops {
+                step_on_device(p.as_tensor(), &g, state, k).unwrap();
+            } else {
+                step_on_host(p.as_tensor(), &g, state, k).unwrap();
             }
-            let moments = opt.moments().unwrap().remove(0);
-            (values(p.as_tensor()), moments)
-        };
-        let (p_cpu, m_cpu) = run(&Device::Cpu);
-        let (p_gpu, m_gpu) = run(&gpu);
+        }
+        let moments = opt.moments().unwrap().remove(0);
+        (values(p.as_tensor()), moments)
+    }
+
+    /// The same to float rounding (the device ops multiply by 1/√(1−β2^t) where the fused op
+    /// divides).
+    fn assert_close(a: &(Vec<f32>, Moments), b: &(Vec<f32>, Moments)) {
         let close = |a: &[f32], b: &[f32], what: &str| {
             for (x, y) in a.iter().zip(b) {
                 assert!(
@@ -468,10 +475,28 @@ mod tests {
                 );
             }
         };
-        close(&p_cpu, &p_gpu, "parameters");
-        close(&m_cpu.m, &m_gpu.m, "m");
-        close(&m_cpu.v, &m_gpu.v, "v");
-        close(&m_cpu.v_max, &m_gpu.v_max, "v_max");
+        assert_ne!(a.0, [0.3, -0.7, 1.1, 0.0], "the steps moved nothing");
+        close(&a.0, &b.0, "parameters");
+        close(&a.1.m, &b.1.m, "m");
+        close(&a.1.v, &b.1.v, "v");
+        close(&a.1.v_max, &b.1.v_max, "v_max");
+    }
+
+    /// The GPU's arithmetic (device ops, moments moved to the device at the first step), run
+    /// on the CPU so that every machine checks it, gives the fused op's values.
+    #[test]
+    fn the_device_ops_step_matches_the_fused_step() {
+        let fused = three_steps(&Device::Cpu, false);
+        assert_close(&fused, &three_steps(&Device::Cpu, true));
+    }
+
+    /// On the GPU (where there is one) the same three steps give the fused CPU path's values.
+    #[test]
+    fn the_gpu_step_matches_the_cpu_step() {
+        let Some(gpu) = model::testing::gpu("the_gpu_step_matches_the_cpu_step") else {
+            return;
+        };
+        assert_close(&three_steps(&Device::Cpu, false), &three_steps(&gpu, true));
     }
 
     /// A step with a gradient scale equals a step on gradients scaled beforehand.
