@@ -207,14 +207,16 @@ cmd_build() {
     (cd "$ROOT" && nice -n 19 cargo build --release -p learner --features cuda -j "$jobs") ||
         die "the build failed"
     # The unit tests of model and learner, built with the GPU path, for `check` to run where
-    # there is a GPU; their executables are listed in target/cuda/gpu-tests.txt.
+    # there is a GPU; their executables are listed, relative to the repository (a GPU machine's
+    # copy of it may live elsewhere), in target/cuda/gpu-tests.txt.
     (cd "$ROOT" && nice -n 19 cargo test --release -p model -p learner --lib -j "$jobs" \
         --features model/cuda,learner/cuda --no-run --message-format json) |
-        python3 -c 'import json, sys
+        python3 -c 'import json, os, sys
 for line in sys.stdin:
     m = json.loads(line)
     if m.get("reason") == "compiler-artifact" and m.get("executable") and m["profile"]["test"]:
-        print(m["executable"])' >"$TARGET_DIR/gpu-tests.txt" || die "the test build failed"
+        print(os.path.relpath(m["executable"], sys.argv[1]))' "$ROOT" \
+        >"$TARGET_DIR/gpu-tests.txt" || die "the test build failed"
     local bin="$TARGET_DIR/release/learner"
     [[ -x "$bin" ]] || die "the build left no $bin"
     echo "[cuda] built in $((SECONDS - start)) s: $bin ($(human "$(stat -c %s "$bin")"))"
@@ -271,13 +273,14 @@ cmd_check() {
 
     echo "[cuda] 2/3 the unit tests of model and learner, GPU present"
     [[ -s "$TARGET_DIR/gpu-tests.txt" ]] || die "no $TARGET_DIR/gpu-tests.txt: run build again"
-    local exe failed=0
+    local exe failed=0 out
+    out="$(mktemp)"
     while read -r exe; do
-        # --nocapture shows each GPU test's skip line, if it skips.
-        "$exe" --test-threads 1 --nocapture 2>&1 | grep -E "skipped|test result|FAILED|panicked" ||
-            true
-        "$exe" --test-threads 1 -q >/dev/null 2>&1 || failed=1
+        # Once each; --nocapture shows a GPU test's skip line, if it skips.
+        "$ROOT/$exe" --test-threads 1 --nocapture >"$out" 2>&1 || failed=1
+        grep -E "skipped|ran on the CPU only|test result|FAILED|panicked" "$out" || true
     done <"$TARGET_DIR/gpu-tests.txt"
+    rm -f "$out"
     [[ "$failed" -eq 0 ]] || die "a unit test failed on the GPU machine"
 
     echo "[cuda] 3/3 a ${secs}-second training run on the GPU, actors on the CPU's cores"
