@@ -7,7 +7,7 @@ use std::path::PathBuf;
 
 use clap::{Parser, Subcommand};
 use learner::bench::{self, BenchConfig};
-use learner::process::{self, LearnerOptions};
+use learner::process::{self, LearnerOptions, Stopped};
 use model::runtime::DeviceKind;
 use proto::MapName;
 use proto::maps::UnknownMap;
@@ -23,7 +23,7 @@ struct Cli {
 #[derive(Subcommand)]
 enum Cmd {
     /// Learn in a training run: rollouts in, SupCon batches from the daemon, weights out
-    /// (until the budget, SIGINT or SIGTERM).
+    /// (until the budget: exit status 0; or SIGINT or SIGTERM: 130, after a checkpoint).
     Run(RunArgs),
     /// Measure update and inference speed on 1 and 2 threads, next to a plain matmul.
     Bench {
@@ -161,13 +161,16 @@ fn run(args: RunArgs) -> ExitCode {
         .with_writer(std::io::stdout)
         .init();
     let outcome = if check {
-        process::starting_point(&options, process::Damaged::Leave)
-            .map(|_| println!("learner: configuration ok"))
+        process::starting_point(&options, process::Damaged::Leave).map(|_| {
+            println!("learner: configuration ok");
+            Stopped::Budget
+        })
     } else {
         process::run(options)
     };
     match outcome {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(Stopped::Budget) => ExitCode::SUCCESS,
+        Ok(Stopped::Signal) => ExitCode::from(proto::run_files::EXIT_INTERRUPTED),
         Err(e) => {
             eprintln!("learner: {e:#}");
             ExitCode::FAILURE

@@ -276,8 +276,17 @@ fn open_csv(path: &Path, resume: bool) -> Result<BufWriter<File>> {
     Ok(csv)
 }
 
+/// How a learner run ended; both after a final checkpoint.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stopped {
+    /// The update budget was reached.
+    Budget,
+    /// SIGINT or SIGTERM came first: the run can be resumed.
+    Signal,
+}
+
 /// Runs the learner until its budget, SIGINT or SIGTERM.
-pub fn run(options: LearnerOptions) -> Result<()> {
+pub fn run(options: LearnerOptions) -> Result<Stopped> {
     std::fs::create_dir_all(&options.run_dir)
         .with_context(|| format!("cannot create {}", options.run_dir.display()))?;
     let (mut trainer, mut counters) = starting_point(&options, Damaged::MoveAside)?;
@@ -353,14 +362,14 @@ pub fn run(options: LearnerOptions) -> Result<()> {
     let mut last_connect = Instant::now();
     let mut daemon_silent = false;
     let mut last_checkpoint = counters.updates;
-    let stopped_by_signal;
+    let stopped;
     loop {
         if node.wait(Duration::ZERO).is_err() {
-            stopped_by_signal = true;
+            stopped = Stopped::Signal;
             break;
         }
         if options.updates > 0 && counters.updates >= options.updates {
-            stopped_by_signal = false;
+            stopped = Stopped::Budget;
             break;
         }
         // Take every waiting rollout at once, and no more until they are trained on: each
@@ -393,7 +402,7 @@ pub fn run(options: LearnerOptions) -> Result<()> {
         }
         if pending.len() < options.episodes_per_step {
             if node.wait(Duration::from_micros(500)).is_err() {
-                stopped_by_signal = true;
+                stopped = Stopped::Signal;
                 break;
             }
             continue;
@@ -505,14 +514,13 @@ pub fn run(options: LearnerOptions) -> Result<()> {
     }
     info!(
         "{} after {} updates",
-        if stopped_by_signal {
-            "stopped by a signal"
-        } else {
-            "reached the budget"
+        match stopped {
+            Stopped::Signal => "stopped by a signal",
+            Stopped::Budget => "reached the budget",
         },
         counters.updates
     );
-    Ok(())
+    Ok(stopped)
 }
 
 fn report(csv: &mut BufWriter<File>, c: &Counters, i: &Interval, seconds: f64) -> Result<()> {

@@ -6,6 +6,11 @@
 
 use std::path::{Path, PathBuf};
 
+/// The learner's exit status when SIGINT or SIGTERM stopped it before its budget (after its
+/// last checkpoint, so the run can be resumed); it exits 0 only at the budget. The supervisor
+/// tells a finished run from an interrupted one by it.
+pub const EXIT_INTERRUPTED: u8 = 130;
+
 /// The folder of the checkpoints.
 pub fn checkpoints_dir(run_dir: &Path) -> PathBuf {
     run_dir.join("checkpoints")

@@ -148,7 +148,9 @@ fn the_learner_trains_on_rollouts_publishes_what_it_holds_and_resumes() {
     wait_for("the checkpoint of update 6", LONG, || {
         (list_checkpoints(&dir).unwrap().len() == 2).then_some(())
     });
-    assert!(learner.signal_and_wait(libc::SIGTERM).success());
+    // Stopped before its budget: the learner says so in its exit status.
+    let interrupted = Some(i32::from(proto::run_files::EXIT_INTERRUPTED));
+    assert_eq!(learner.signal_and_wait(libc::SIGTERM).code(), interrupted);
 
     // The last weights published are the checkpoint's, bit for bit, and differ from the
     // initial ones.
@@ -241,7 +243,10 @@ fn after_kill_9_the_learner_resumes_from_its_last_checkpoint() {
     });
     let (header, _) = actor.weights_at_least(4);
     assert_eq!(header.learner_updates, 3);
-    assert!(resumed.signal_and_wait(libc::SIGTERM).success());
+    assert_eq!(
+        resumed.signal_and_wait(libc::SIGTERM).code(),
+        Some(i32::from(proto::run_files::EXIT_INTERRUPTED))
+    );
     drop(actor);
     proto::services::remove_stale_files(&prefix).unwrap();
 }
@@ -316,7 +321,10 @@ fn a_damaged_newest_checkpoint_is_refused_and_resume_falls_back() {
     assert!(!newest.exists());
     let (header, _) = actor.weights_at_least(4);
     assert_eq!(header.learner_updates, 3);
-    assert!(resumed.signal_and_wait(libc::SIGTERM).success());
+    assert_eq!(
+        resumed.signal_and_wait(libc::SIGTERM).code(),
+        Some(i32::from(proto::run_files::EXIT_INTERRUPTED))
+    );
     drop(actor);
     proto::services::remove_stale_files(&prefix).unwrap();
 }
