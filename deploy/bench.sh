@@ -31,7 +31,7 @@ while [[ $# -gt 0 ]]; do
     esac
 done
 if [[ -z "$BIN" ]]; then
-    (cd "$ROOT" && cargo build --release --quiet -p actor -p storage-daemon -p learner)
+    (cd "$ROOT" && cargo build --release --quiet -p actor -p storage-daemon -p learner -p deploy)
     BIN="$ROOT/target/release"
 fi
 

@@ -255,9 +255,9 @@ cmd_check() {
     [[ "$secs" =~ ^[1-9][0-9]{0,4}$ ]] || die "--seconds takes a whole number, not \`$secs\`"
     local learner="$TARGET_DIR/release/learner" bin_dir
     [[ -x "$learner" ]] || die "no $learner: run deploy/cuda.sh build on the build machine"
-    for b in actor storage-daemon; do
+    for b in actor storage-daemon supervisor; do
         [[ -x "$ROOT/target/release/$b" ]] ||
-            die "no target/release/$b: build it with cargo build --release -p $b"
+            die "no target/release/$b: build it with cargo build --release -p actor -p storage-daemon -p deploy"
     done
     command -v nvidia-smi >/dev/null ||
         die "no NVIDIA driver here (no nvidia-smi): check runs on a GPU machine"
@@ -288,6 +288,7 @@ cmd_check() {
     ln -s "$learner" "$bin_dir/learner"
     ln -s "$ROOT/target/release/actor" "$bin_dir/actor"
     ln -s "$ROOT/target/release/storage-daemon" "$bin_dir/storage-daemon"
+    ln -s "$ROOT/target/release/supervisor" "$bin_dir/supervisor"
     local run="$bin_dir/run" actors=$(($(nproc) > 3 ? $(nproc) - 2 : 1))
     "$ROOT/deploy/run.sh" --device cuda --bin-dir "$bin_dir" --actors "$actors" --updates 0 \
         --wall-clock "${secs}s" --run-dir "$run" --eval-episodes 20 >"$bin_dir/log" 2>&1 ||

@@ -20,7 +20,7 @@ fn target_dir() -> PathBuf {
 }
 
 /// The packages whose binaries the tests start.
-const PACKAGES: [&str; 3] = ["actor", "storage-daemon", "learner"];
+const PACKAGES: [&str; 4] = ["actor", "storage-daemon", "learner", "deploy"];
 
 fn build_once() {
     static BUILT: OnceLock<()> = OnceLock::new();
@@ -85,14 +85,27 @@ impl Process {
 
     /// Starts `program` with `args`, logging to `log`.
     pub fn start_program(program: &Path, args: &[&str], log: &Path) -> Process {
+        Process::spawn(program, args, log, false)
+    }
+
+    /// Starts `program` with `args` as the leader of a new process group (as a shell starts a
+    /// command), so a signal to that group reaches it as a terminal's Ctrl-C would.
+    pub fn start_group_leader(program: &Path, args: &[&str], log: &Path) -> Process {
+        Process::spawn(program, args, log, true)
+    }
+
+    fn spawn(program: &Path, args: &[&str], log: &Path, own_group: bool) -> Process {
+        use std::os::unix::process::CommandExt;
         let out = std::fs::File::create(log).expect("create the log");
         let err = out.try_clone().expect("clone the log");
-        let child = Command::new(program)
-            .args(args)
+        let mut cmd = Command::new(program);
+        cmd.args(args)
             .stdout(Stdio::from(out))
-            .stderr(Stdio::from(err))
-            .spawn()
-            .expect("start the binary");
+            .stderr(Stdio::from(err));
+        if own_group {
+            cmd.process_group(0);
+        }
+        let child = cmd.spawn().expect("start the binary");
         Process {
             child: Some(child),
             log: log.to_path_buf(),

@@ -161,9 +161,12 @@ fn a_bad_flag_is_one_line_and_starts_nothing() {
         (&["--map", "nowhere"][..], "unknown map `nowhere`"),
         (&["--method", "best"][..], "unknown method `best`"),
         (&["--actors", "0"][..], "--actors must be between 1 and 64"),
-        (&["--updates", "ten"][..], "--updates takes a whole number"),
+        (
+            &["--updates", "ten"][..],
+            "invalid value 'ten' for '--updates",
+        ),
         (&["--wall-clock", "2d"][..], "--wall-clock takes a time"),
-        (&["--bogus"][..], "unknown option `--bogus`"),
+        (&["--bogus"][..], "unexpected argument '--bogus'"),
     ] {
         let args: Vec<&str> = base.iter().chain(extra).copied().collect();
         assert_one_line_error(&run_script(&args), 2, expect, &format!("{extra:?}"));
@@ -230,6 +233,20 @@ struct Background {
 
 impl Background {
     fn start(tag: &str, updates: &str, extra: &[&str]) -> Background {
+        Background::start_with(tag, updates, extra, Process::start_program)
+    }
+
+    /// As a shell starts it: the leader of its own process group.
+    fn start_as_group(tag: &str, updates: &str, extra: &[&str]) -> Background {
+        Background::start_with(tag, updates, extra, Process::start_group_leader)
+    }
+
+    fn start_with(
+        tag: &str,
+        updates: &str,
+        extra: &[&str],
+        start: fn(&Path, &[&str], &Path) -> Process,
+    ) -> Background {
         let scratch = Scratch::new(tag);
         let prefix = unique_prefix(tag);
         let dir = scratch.path().join("run");
@@ -238,7 +255,7 @@ impl Background {
         let mut all = vec![script_path.to_str().unwrap()];
         all.extend(small_run(&bin, dir.to_str().unwrap(), &prefix, updates));
         all.extend(extra);
-        let process = Process::start_program(Path::new("bash"), &all, &scratch.path().join("log"));
+        let process = start(Path::new("bash"), &all, &scratch.path().join("log"));
         Background {
             process,
             dir,
@@ -301,7 +318,7 @@ fn a_killed_actor_is_restarted_and_the_run_goes_on() {
     });
     let actor = wait_for("an actor", LONG, || pid_of("actor", &run.prefix));
     kill_9(actor);
-    run.wait_for_log("exited with status 137; restarting it");
+    run.wait_for_log("exited with signal 9; restarting it");
     // What the daemon had counted after the kill is still counted at the end.
     let before = total_collected(&run.inspect());
     run.finishes(250);
@@ -350,4 +367,176 @@ fn two_runs_side_by_side_do_not_see_each_other() {
     for text in [ta, tb] {
         assert!(!text.contains("refused"), "{text}");
     }
+}
+
+/// The processes whose command line names `word` (a run's prefix or its directory).
+fn processes_naming(word: &str) -> Vec<i32> {
+    std::fs::read_dir("/proc")
+        .map(|d| {
+            d.flatten()
+                .filter_map(|e| e.file_name().to_string_lossy().parse::<i32>().ok())
+                .filter(|&pid| cmdline(pid).iter().any(|w| w == word))
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// Ctrl-C in the terminal (SIGINT to run.sh's whole process group) stops the run as
+/// interrupted: exit status 130, no `finished`; meanwhile a second launcher on the directory,
+/// or another run on the same prefix, is refused; `--resume` continues past the last checkpoint.
+#[test]
+fn ctrl_c_leaves_the_run_unfinished_and_resume_continues_it() {
+    let mut run = Background::start_as_group("ctrl-c", "100000", &[]);
+    wait_for("two checkpoints", LONG, || {
+        (proto::run_files::list_checkpoints(&run.dir).ok()?.len() >= 2).then_some(())
+    });
+    let bin = bin_dir();
+    let dir = run.dir.to_str().unwrap().to_string();
+    let second = run_script(&["--bin-dir", &bin, "--run-dir", &dir, "--resume"]);
+    assert_one_line_error(
+        &second,
+        2,
+        "is in use by another launcher",
+        "a second launcher",
+    );
+    let other = run._scratch.path().join("other");
+    let same_prefix = run_script(&[
+        "--bin-dir",
+        &bin,
+        "--run-dir",
+        other.to_str().unwrap(),
+        "--prefix",
+        &run.prefix,
+    ]);
+    assert_one_line_error(
+        &same_prefix,
+        2,
+        "is in use by a live run",
+        "a prefix in use",
+    );
+
+    // SAFETY: kill(2) on the process group this test started.
+    unsafe { libc::kill(-(run.process.pid() as i32), libc::SIGINT) };
+    let status = run.process.wait_timeout(LONG).expect("the run stops");
+    let text = run.log();
+    assert_eq!(status.code(), Some(130), "{text}");
+    assert!(text.contains("stopping: interrupted"), "{text}");
+    assert!(!text.contains("budget reached"), "{text}");
+    assert!(
+        !run.dir.join("finished").exists(),
+        "an interrupted run is not finished"
+    );
+    assert_eq!(shm_files(&run.prefix), 0, "shared memory left behind");
+
+    let (last, _) = proto::run_files::latest_checkpoint(&run.dir)
+        .unwrap()
+        .unwrap();
+    let budget = (last + 60).to_string();
+    let resumed = run_script(&[
+        "--bin-dir",
+        &bin,
+        "--run-dir",
+        &dir,
+        "--resume",
+        "--updates",
+        &budget,
+        "--prefix",
+        &unique_prefix("ctrl-c-2"),
+    ]);
+    let text = String::from_utf8_lossy(&resumed.stdout);
+    assert!(resumed.status.success(), "{text}");
+    assert!(text.contains(&format!("({last} updates")), "{text}");
+    assert!(run.updates() >= last + 60);
+    assert!(run.dir.join("finished").exists());
+}
+
+/// kill -9 of the launcher: every process of the run dies with it within seconds.
+#[test]
+fn kill_9_of_the_launcher_leaves_no_process_of_the_run() {
+    let mut run = Background::start("kill-launcher", "100000", &[]);
+    wait_for("training to start", LONG, || {
+        (run.updates() > 0).then_some(())
+    });
+    let dir = run.dir.to_str().unwrap().to_string();
+    assert!(
+        processes_naming(&run.prefix).len() >= 5,
+        "daemon, learner and 3 actors"
+    );
+    assert!(
+        processes_naming(&dir).len() >= 4,
+        "the launcher, daemon, learner and evaluator"
+    );
+    kill_9(run.process.pid() as i32);
+    let status = run
+        .process
+        .wait_timeout(LONG)
+        .expect("the launcher is gone");
+    assert!(!status.success());
+    wait_for("no process of the run", Duration::from_secs(30), || {
+        (processes_naming(&run.prefix).is_empty() && processes_naming(&dir).is_empty())
+            .then_some(())
+    });
+}
+
+/// A resumed run keeps its map, method and seed without being told them, records each part
+/// (with its commit) in run.json, and refuses a flag that would make it another run.
+#[test]
+fn a_resumed_run_keeps_its_own_settings() {
+    let mut run = Background::start(
+        "keeps",
+        "60",
+        &["--map", "studio", "--method", "gdan", "--seed", "2"],
+    );
+    run.finishes(60);
+    let bin = bin_dir();
+    let dir = run.dir.to_str().unwrap().to_string();
+    let refused = run_script(&[
+        "--bin-dir",
+        &bin,
+        "--run-dir",
+        &dir,
+        "--resume",
+        "--method",
+        "lsa",
+    ]);
+    assert_one_line_error(
+        &refused,
+        2,
+        "--method lsa contradicts",
+        "a contradicting method",
+    );
+    let again = run_script(&[
+        "--bin-dir",
+        &bin,
+        "--run-dir",
+        &dir,
+        "--resume",
+        "--updates",
+        "120",
+        "--prefix",
+        &unique_prefix("keeps-2"),
+    ]);
+    let text = String::from_utf8_lossy(&again.stdout);
+    assert!(again.status.success(), "{text}");
+    assert!(text.contains("gdan on studio: 3 actor(s)"), "{text}");
+    assert!(
+        text.contains("resumed with a change: updates 60 -> 120"),
+        "{text}"
+    );
+    let m = proto::manifest::RunManifest::read(&run.dir).unwrap();
+    assert_eq!(
+        (m.map.as_str(), m.method.as_str(), m.seed),
+        ("studio", "gdan", 2)
+    );
+    assert_eq!((m.updates, m.resumed, m.parts.len()), (120, true, 2));
+    let commit = m.commit().unwrap();
+    assert!(
+        commit.len() == 40 && commit.bytes().all(|b| b.is_ascii_hexdigit()),
+        "{commit}"
+    );
+    let learner: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.dir.join("learner.json")).unwrap())
+            .unwrap();
+    assert_eq!(learner["seed"], 2, "{learner}");
+    assert!(run.updates() >= 120);
 }

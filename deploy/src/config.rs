@@ -1,0 +1,659 @@
+//! `deploy/run.sh`'s flags, checked once into a [`RunConfig`]: on a fresh run the flags and
+//! their defaults; on `--resume` the run's own settings from its manifest, with the flags that
+//! may change between parts (budget, wall clock, scale) applied and those that would make it
+//! another run (map, method, seed, the network and storage settings) refused.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use clap::Parser;
+use proto::MapName;
+use proto::manifest::RunManifest;
+
+/// One L-SA training run: the storage daemon, the learner, N actors and an evaluator on a fresh
+/// iceoryx2 prefix, every line of their logs on stdout with the process named.
+#[derive(Parser, Debug, Clone, Default)]
+#[command(name = "run.sh", version)]
+pub struct Flags {
+    /// studio, studio-2n2h (default), maze-2n2h, studio-6n, studio-3n3h, studio-8n; tiny-2n
+    /// (2 targets, 256x256: a quick check).
+    #[arg(long)]
+    pub map: Option<String>,
+    /// lsa (default), gdan, a5c, a3c, or an ablation row: uniform-sampling, a5c-sampling,
+    /// adaptive-sampling, a5c-querying, active-querying.
+    #[arg(long)]
+    pub method: Option<String>,
+    /// Stop after N learner updates (default 400000, the paper's L-SA budget; 0: until
+    /// stopped).
+    #[arg(long)]
+    pub updates: Option<u64>,
+    /// Also stop after T of training: 45s, 30m, 2h.
+    #[arg(long)]
+    pub wall_clock: Option<String>,
+    /// Actor processes (default: 1 per core).
+    #[arg(long)]
+    pub actors: Option<u32>,
+    /// Actor processes per core.
+    #[arg(long)]
+    pub actors_per_core: Option<u32>,
+    /// Episodes each actor plays side by side (default 1).
+    #[arg(long)]
+    pub envs: Option<u32>,
+    /// Threads of the learner's matrix products (default 1).
+    #[arg(long)]
+    pub learner_threads: Option<u32>,
+    /// Where the learner trains: cpu (default) or cuda (the learner `deploy/cuda.sh build`
+    /// makes).
+    #[arg(long)]
+    pub device: Option<String>,
+    /// Clip each update's gradient to global norm N, or off (default off; the paper's 10 makes
+    /// the agent avoid targets, see docs/learning-check).
+    #[arg(long)]
+    pub max_grad_norm: Option<String>,
+    /// Learner updates between checkpoints (default 5000).
+    #[arg(long)]
+    pub checkpoint_every: Option<u64>,
+    /// Goal storage capacity (default 100000).
+    #[arg(long)]
+    pub capacity: Option<u64>,
+    /// Goal states before learning starts (default 1000).
+    #[arg(long)]
+    pub warmup: Option<u64>,
+    /// Seconds between goal-storage snapshots (default 60).
+    #[arg(long)]
+    pub snapshot_secs: Option<u64>,
+    /// Seed of the network and the actors (default 1).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Where the run's files go (default runs/<map>-<method>-<time>).
+    #[arg(long)]
+    pub run_dir: Option<PathBuf>,
+    /// Continue the run in --run-dir from its checkpoint and snapshot, with its own settings.
+    #[arg(long)]
+    pub resume: bool,
+    /// iceoryx2 prefix (default: derived from this launcher's pid).
+    #[arg(long)]
+    pub prefix: Option<String>,
+    /// Greedy episodes per checkpoint evaluation (default 500).
+    #[arg(long)]
+    pub eval_episodes: Option<u64>,
+    /// Take the binaries from DIR instead of building them.
+    #[arg(long)]
+    pub bin_dir: PathBuf,
+    /// Where a run without --run-dir goes (run.sh passes the checkout's runs/).
+    #[arg(long, hide = true, default_value = "runs")]
+    pub runs_root: PathBuf,
+    /// The GPU learner for --device cuda (run.sh passes target/cuda/release/learner when it
+    /// built the binaries; with --bin-dir, DIR/learner is taken).
+    #[arg(long)]
+    pub cuda_learner: Option<PathBuf>,
+}
+
+/// Every effective setting of a run, checked.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunConfig {
+    /// The map.
+    pub map: MapName,
+    /// The method.
+    pub method: String,
+    /// The update budget (0: none).
+    pub updates: u64,
+    /// The wall-clock budget, as given and in time.
+    pub wall_clock: Option<(String, Duration)>,
+    /// Actor processes.
+    pub actors: u32,
+    /// Episodes per actor.
+    pub envs: u32,
+    /// Learner threads.
+    pub learner_threads: u32,
+    /// `cpu` or `cuda`.
+    pub device: String,
+    /// The clip, as the learner takes it (`off` or a number).
+    pub max_grad_norm: String,
+    /// Updates between checkpoints.
+    pub checkpoint_every: u64,
+    /// Goal storage capacity.
+    pub capacity: u64,
+    /// Goal states before learning.
+    pub warmup: u64,
+    /// Seconds between snapshots.
+    pub snapshot_secs: u64,
+    /// The seed.
+    pub seed: u64,
+    /// The run directory.
+    pub run_dir: PathBuf,
+    /// Whether this continues a run.
+    pub resume: bool,
+    /// The iceoryx2 prefix of this part.
+    pub prefix: String,
+    /// Episodes per evaluation.
+    pub eval_episodes: u64,
+    /// Where the actor, daemon and learner binaries are.
+    pub bin_dir: PathBuf,
+    /// The learner binary.
+    pub learner_bin: PathBuf,
+    /// What `--resume` changed against the run's last part, in words (for the log).
+    pub changes: Vec<String>,
+}
+
+/// Turns `45s`, `30m` or `2h` into a duration.
+pub fn parse_wall_clock(text: &str) -> Result<Duration, String> {
+    let bad = || format!("--wall-clock takes a time such as 45s, 30m or 2h, not `{text}`");
+    let unit = text.chars().last().ok_or_else(bad)?;
+    let n: u64 = text[..text.len() - unit.len_utf8()]
+        .parse()
+        .map_err(|_| bad())?;
+    if n == 0 || n > 9_999_999 {
+        return Err(bad());
+    }
+    match unit {
+        's' => Ok(Duration::from_secs(n)),
+        'm' => Ok(Duration::from_secs(n * 60)),
+        'h' => Ok(Duration::from_secs(n * 3600)),
+        _ => Err(bad()),
+    }
+}
+
+fn check_max_grad_norm(text: &str) -> Result<(), String> {
+    match text.parse::<f64>() {
+        _ if text == "off" => Ok(()),
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(()),
+        _ => Err(format!(
+            "--max-grad-norm takes a positive number or `off`, not `{text}`"
+        )),
+    }
+}
+
+fn check_prefix(prefix: &str) -> Result<(), String> {
+    let ok = (1..=40).contains(&prefix.len())
+        && prefix
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_');
+    if ok {
+        Ok(())
+    } else {
+        Err("--prefix takes 1 to 40 characters from A-Z, a-z, 0-9, '-' and '_'".to_string())
+    }
+}
+
+/// A setting that a resumed run keeps: the flag may repeat the run's value, not change it.
+fn keep<T: PartialEq + std::fmt::Display>(
+    flag: &str,
+    given: Option<T>,
+    recorded: Option<T>,
+    default: T,
+) -> Result<T, String> {
+    match (given, recorded) {
+        (Some(g), Some(r)) if g != r => Err(format!(
+            "--{flag} {g} contradicts the run being resumed, which has {flag} {r}; a resumed \
+             run keeps its {flag}"
+        )),
+        (_, Some(r)) => Ok(r),
+        (Some(g), None) => Ok(g),
+        (None, None) => Ok(default),
+    }
+}
+
+/// A setting a resumed run may change: the flag wins, else the run's last value.
+fn may_change<T: PartialEq + std::fmt::Display + Clone>(
+    flag: &str,
+    given: Option<T>,
+    recorded: Option<T>,
+    default: T,
+    changes: &mut Vec<String>,
+) -> T {
+    match (given, recorded) {
+        (Some(g), Some(r)) => {
+            if g != r {
+                changes.push(format!("{flag} {r} -> {g}"));
+            }
+            g
+        }
+        (Some(g), None) => g,
+        (None, Some(r)) => r,
+        (None, None) => default,
+    }
+}
+
+impl RunConfig {
+    /// The checked configuration of `flags`; `recorded` is the run's manifest on `--resume`.
+    /// `cores` sizes the default actor count; `pid` names the default prefix; `now` the
+    /// default run directory.
+    pub fn resolve(
+        flags: Flags,
+        recorded: Option<&RunManifest>,
+        cores: usize,
+        pid: u32,
+        now: &str,
+    ) -> Result<RunConfig, String> {
+        if flags.resume != recorded.is_some() {
+            return Err("a resumed run needs its manifest and a fresh run none".to_string());
+        }
+        let mut changes = Vec::new();
+        let r = recorded;
+        let map_text = keep(
+            "map",
+            flags.map,
+            r.map(|m| m.map.clone()),
+            "studio-2n2h".into(),
+        )?;
+        let map: MapName = map_text.parse().map_err(|e| format!("{e}"))?;
+        let method = keep(
+            "method",
+            flags.method,
+            r.map(|m| m.method.clone()),
+            "lsa".into(),
+        )?;
+        let seed = keep("seed", flags.seed, r.map(|m| m.seed), 1)?;
+        let max_grad_norm = keep(
+            "max-grad-norm",
+            flags.max_grad_norm,
+            r.map(|m| m.max_grad_norm.clone()),
+            "off".into(),
+        )?;
+        check_max_grad_norm(&max_grad_norm)?;
+        let capacity = keep(
+            "capacity",
+            flags.capacity,
+            r.and_then(|m| m.capacity),
+            100_000,
+        )?;
+        let warmup = keep("warmup", flags.warmup, r.and_then(|m| m.warmup), 1_000)?;
+
+        let updates = may_change(
+            "updates",
+            flags.updates,
+            r.map(|m| m.updates),
+            400_000,
+            &mut changes,
+        );
+        let wall_clock = flags
+            .wall_clock
+            .map(|w| parse_wall_clock(&w).map(|d| (w, d)))
+            .transpose()?;
+        if let (Some((w, _)), Some(m)) = (&wall_clock, r) {
+            changes.push(format!("wall clock {} -> {w}", m.wall_clock));
+        }
+        if flags.actors_per_core == Some(0) {
+            return Err("--actors-per-core must be at least 1".to_string());
+        }
+        let per_core = flags.actors_per_core.map(|k| k * cores as u32);
+        let actors = may_change(
+            "actors",
+            flags.actors.or(per_core),
+            r.map(|m| m.actors),
+            cores as u32,
+            &mut changes,
+        );
+        if !(1..=64).contains(&actors) {
+            return Err(format!("--actors must be between 1 and 64 (got {actors})"));
+        }
+        let envs = may_change(
+            "envs",
+            flags.envs,
+            r.map(|m| m.envs_per_actor),
+            1,
+            &mut changes,
+        );
+        if !(1..=64).contains(&envs) {
+            return Err(format!("--envs must be between 1 and 64 (got {envs})"));
+        }
+        let learner_threads = may_change(
+            "learner threads",
+            flags.learner_threads,
+            r.map(|m| m.learner_threads),
+            1,
+            &mut changes,
+        );
+        if learner_threads == 0 {
+            return Err("--learner-threads must be at least 1".to_string());
+        }
+        let device = may_change(
+            "device",
+            flags.device,
+            r.map(|m| m.device.clone()),
+            "cpu".into(),
+            &mut changes,
+        );
+        if device != "cpu" && device != "cuda" {
+            return Err(format!("--device takes cpu or cuda, not `{device}`"));
+        }
+        let checkpoint_every = may_change(
+            "checkpoint every",
+            flags.checkpoint_every,
+            r.and_then(|m| m.checkpoint_every),
+            5_000,
+            &mut changes,
+        );
+        if checkpoint_every == 0 {
+            return Err("--checkpoint-every must be at least 1".to_string());
+        }
+        let snapshot_secs = may_change(
+            "snapshot secs",
+            flags.snapshot_secs,
+            r.and_then(|m| m.snapshot_secs),
+            60,
+            &mut changes,
+        );
+        let eval_episodes = may_change(
+            "eval episodes",
+            flags.eval_episodes,
+            r.and_then(|m| m.eval_episodes),
+            500,
+            &mut changes,
+        );
+        if eval_episodes == 0 {
+            return Err("--eval-episodes must be at least 1".to_string());
+        }
+        let prefix = flags.prefix.unwrap_or_else(|| format!("r{pid}"));
+        check_prefix(&prefix)?;
+        let run_dir = match flags.run_dir {
+            Some(d) => d,
+            None if flags.resume => return Err("--resume needs --run-dir".to_string()),
+            None => flags.runs_root.join(format!("{map_text}-{method}-{now}")),
+        };
+        let learner_bin = match (device.as_str(), flags.cuda_learner) {
+            ("cuda", Some(gpu)) => gpu,
+            _ => flags.bin_dir.join("learner"),
+        };
+        Ok(RunConfig {
+            map,
+            method,
+            updates,
+            wall_clock,
+            actors,
+            envs,
+            learner_threads,
+            device,
+            max_grad_norm,
+            checkpoint_every,
+            capacity,
+            warmup,
+            snapshot_secs,
+            seed,
+            run_dir,
+            resume: flags.resume,
+            prefix,
+            eval_episodes,
+            bin_dir: flags.bin_dir,
+            learner_bin,
+            changes,
+        })
+    }
+
+    /// The storage daemon's arguments.
+    pub fn daemon_args(&self) -> Vec<String> {
+        let mut a = self.common("run");
+        a.extend(
+            [
+                ("--method", self.method.clone()),
+                ("--capacity", self.capacity.to_string()),
+                ("--warmup", self.warmup.to_string()),
+                ("--seed", self.seed.to_string()),
+                ("--snapshot-secs", self.snapshot_secs.to_string()),
+            ]
+            .into_iter()
+            .flat_map(|(k, v)| [k.to_string(), v]),
+        );
+        a
+    }
+
+    /// The learner's arguments; `resume` adds `--resume`.
+    pub fn learner_args(&self, resume: bool) -> Vec<String> {
+        let mut a = self.common("run");
+        a.extend(
+            [
+                ("--method", self.method.clone()),
+                ("--updates", self.updates.to_string()),
+                ("--checkpoint-every", self.checkpoint_every.to_string()),
+                ("--seed", self.seed.to_string()),
+                ("--max-grad-norm", self.max_grad_norm.clone()),
+                ("--device", self.device.clone()),
+            ]
+            .into_iter()
+            .flat_map(|(k, v)| [k.to_string(), v]),
+        );
+        if resume {
+            a.push("--resume".to_string());
+        }
+        a
+    }
+
+    fn common(&self, command: &str) -> Vec<String> {
+        vec![
+            command.to_string(),
+            "--run-dir".to_string(),
+            self.run_dir.display().to_string(),
+            "--prefix".to_string(),
+            self.prefix.clone(),
+            "--map".to_string(),
+            self.map.as_str().to_string(),
+        ]
+    }
+
+    /// Actor `i`'s arguments.
+    pub fn actor_args(&self, i: u32) -> Vec<String> {
+        [
+            "run",
+            "--prefix",
+            &self.prefix,
+            "--map",
+            self.map.as_str(),
+            "--actor-id",
+            &i.to_string(),
+            "--envs",
+            &self.envs.to_string(),
+            "--seed",
+            &self.seed.to_string(),
+        ]
+        .map(str::to_string)
+        .to_vec()
+    }
+
+    /// The evaluator's arguments: every checkpoint, `watch` for new ones as they appear.
+    pub fn eval_args(&self, watch: bool) -> Vec<String> {
+        let mut a = vec![
+            "eval".to_string(),
+            "--run-dir".to_string(),
+            self.run_dir.display().to_string(),
+            "--all".to_string(),
+            "--episodes".to_string(),
+            self.eval_episodes.to_string(),
+        ];
+        if watch {
+            a.push("--watch".to_string());
+        }
+        a
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn flags(args: &[&str]) -> Flags {
+        Flags::try_parse_from(["run.sh", "--bin-dir", "bin"].iter().chain(args)).unwrap()
+    }
+
+    fn fresh(args: &[&str]) -> Result<RunConfig, String> {
+        RunConfig::resolve(flags(args), None, 2, 77, "20261215-060000")
+    }
+
+    fn manifest_of(c: &RunConfig) -> RunManifest {
+        RunManifest {
+            run_id: Some("id".into()),
+            map: c.map.as_str().into(),
+            method: c.method.clone(),
+            seed: c.seed,
+            actors: c.actors,
+            envs_per_actor: c.envs,
+            updates: c.updates,
+            wall_clock: "none".into(),
+            learner_threads: c.learner_threads,
+            max_grad_norm: c.max_grad_norm.clone(),
+            device: c.device.clone(),
+            checkpoint_every: Some(c.checkpoint_every),
+            capacity: Some(c.capacity),
+            warmup: Some(c.warmup),
+            snapshot_secs: Some(c.snapshot_secs),
+            eval_episodes: Some(c.eval_episodes),
+            prefix: c.prefix.clone(),
+            resumed: false,
+            started: "then".into(),
+            cores: 2,
+            machine: "m".into(),
+            parts: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn a_fresh_run_takes_the_defaults_and_one_actor_per_core() {
+        let c = fresh(&[]).unwrap();
+        assert_eq!(c.map, MapName::Studio2N2H);
+        assert_eq!(
+            (c.method.as_str(), c.updates, c.actors, c.envs),
+            ("lsa", 400_000, 2, 1)
+        );
+        assert_eq!(
+            (c.checkpoint_every, c.capacity, c.warmup),
+            (5_000, 100_000, 1_000)
+        );
+        assert_eq!(c.prefix, "r77");
+        assert_eq!(
+            c.run_dir,
+            PathBuf::from("runs/studio-2n2h-lsa-20261215-060000")
+        );
+        assert_eq!(c.learner_bin, PathBuf::from("bin/learner"));
+        assert_eq!(fresh(&["--actors-per-core", "3"]).unwrap().actors, 6);
+    }
+
+    #[test]
+    fn bad_values_are_one_line_each() {
+        for (args, expect) in [
+            (&["--map", "moon"][..], "moon"),
+            (&["--wall-clock", "2d"], "--wall-clock takes a time"),
+            (&["--wall-clock", "0s"], "--wall-clock takes a time"),
+            (&["--actors", "65"], "--actors must be between 1 and 64"),
+            (&["--envs", "0"], "--envs must be between 1 and 64"),
+            (
+                &["--max-grad-norm", "0"],
+                "--max-grad-norm takes a positive number",
+            ),
+            (
+                &["--checkpoint-every", "0"],
+                "--checkpoint-every must be at least 1",
+            ),
+            (&["--prefix", "a/b"], "--prefix takes 1 to 40 characters"),
+            (&["--device", "tpu"], "--device takes cpu or cuda"),
+            (&["--resume"], "needs its manifest"),
+        ] {
+            let e = fresh(args).unwrap_err();
+            assert!(e.contains(expect) && !e.contains('\n'), "{args:?}: {e}");
+        }
+        assert!(Flags::try_parse_from(["run.sh", "--bin-dir", "b", "--colour", "x"]).is_err());
+    }
+
+    #[test]
+    fn wall_clocks_read_in_seconds_minutes_and_hours() {
+        assert_eq!(parse_wall_clock("45s"), Ok(Duration::from_secs(45)));
+        assert_eq!(parse_wall_clock("30m"), Ok(Duration::from_secs(1_800)));
+        assert_eq!(parse_wall_clock("2h"), Ok(Duration::from_secs(7_200)));
+        assert!(parse_wall_clock("h").is_err());
+    }
+
+    #[test]
+    fn a_resumed_run_keeps_its_own_settings_and_takes_a_new_scale() {
+        let first = fresh(&[
+            "--map",
+            "studio",
+            "--method",
+            "gdan",
+            "--seed",
+            "2",
+            "--updates",
+            "1000",
+            "--actors",
+            "3",
+            "--capacity",
+            "2000",
+            "--run-dir",
+            "runs/a",
+        ])
+        .unwrap();
+        let m = manifest_of(&first);
+        let resume = |args: &[&str]| {
+            let mut all = vec!["--resume", "--run-dir", "runs/a"];
+            all.extend_from_slice(args);
+            RunConfig::resolve(flags(&all), Some(&m), 2, 78, "later")
+        };
+        let again = resume(&[]).unwrap();
+        assert_eq!(
+            (
+                again.map,
+                again.method.as_str(),
+                again.seed,
+                again.updates,
+                again.actors
+            ),
+            (MapName::Studio, "gdan", 2, 1000, 3)
+        );
+        assert_eq!((again.capacity, again.prefix.as_str()), (2000, "r78"));
+        assert!(again.changes.is_empty());
+
+        // The same values may be repeated; a new budget and scale are taken and said.
+        let more = resume(&["--map", "studio", "--updates", "5000", "--actors", "4"]).unwrap();
+        assert_eq!((more.updates, more.actors), (5000, 4));
+        assert_eq!(more.changes, ["updates 1000 -> 5000", "actors 3 -> 4"]);
+
+        for (args, expect) in [
+            (
+                &["--map", "studio-2n2h"][..],
+                "--map studio-2n2h contradicts",
+            ),
+            (&["--method", "lsa"], "--method lsa contradicts"),
+            (&["--seed", "1"], "--seed 1 contradicts"),
+            (&["--capacity", "100000"], "--capacity 100000 contradicts"),
+            (&["--max-grad-norm", "10"], "--max-grad-norm 10 contradicts"),
+        ] {
+            let e = resume(args).unwrap_err();
+            assert!(e.contains(expect), "{args:?}: {e}");
+        }
+    }
+
+    #[test]
+    fn a_manifest_without_the_later_fields_resumes_with_the_flags_or_the_defaults() {
+        let mut m = manifest_of(&fresh(&["--run-dir", "runs/a"]).unwrap());
+        (m.capacity, m.warmup, m.checkpoint_every) = (None, None, None);
+        let flags = flags(&[
+            "--resume",
+            "--run-dir",
+            "runs/a",
+            "--checkpoint-every",
+            "10000",
+        ]);
+        let c = RunConfig::resolve(flags, Some(&m), 2, 1, "now").unwrap();
+        assert_eq!(
+            (c.checkpoint_every, c.capacity, c.warmup),
+            (10_000, 100_000, 1_000)
+        );
+    }
+
+    #[test]
+    fn the_processes_get_the_settings_as_their_flags() {
+        let c = fresh(&["--run-dir", "d", "--prefix", "p", "--seed", "3"]).unwrap();
+        let learner = c.learner_args(true).join(" ");
+        assert_eq!(
+            learner,
+            "run --run-dir d --prefix p --map studio-2n2h --method lsa --updates 400000 \
+             --checkpoint-every 5000 --seed 3 --max-grad-norm off --device cpu --resume"
+        );
+        assert_eq!(
+            c.actor_args(1).join(" "),
+            "run --prefix p --map studio-2n2h --actor-id 1 --envs 1 --seed 3"
+        );
+        assert_eq!(
+            c.eval_args(true).join(" "),
+            "eval --run-dir d --all --episodes 500 --watch"
+        );
+    }
+}

@@ -1,0 +1,466 @@
+//! The supervisor behind `deploy/run.sh`: one training run from its checked configuration to
+//! its figures. It starts the storage daemon, the learner, the actors and the evaluator on a
+//! fresh iceoryx2 prefix, restarts a dead actor or daemon (the daemon from its snapshot) and
+//! resumes a dead learner from its last checkpoint; at the update budget, the wall clock or
+//! SIGINT/SIGTERM it stops them in order, scores the checkpoints not yet evaluated, draws the
+//! figures and removes the prefix's shared-memory files.
+//!
+//! A run reached its budget when the learner exited 0; `finished` is written then and only
+//! then, so an interrupted run is continued by `--resume` (and by `experiment.sh`).
+
+pub mod children;
+pub mod config;
+pub mod lock;
+
+use std::path::Path;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use anyhow::{Context, Result, bail};
+use proto::manifest::{FINISHED_FILE, RunManifest, RunPart, this_machine};
+use proto::run_files::{EXIT_INTERRUPTED, list_checkpoints};
+
+use crate::children::{Child, describe};
+use crate::config::RunConfig;
+
+/// How a run ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Ending {
+    /// The update budget: `finished` was written.
+    Budget,
+    /// The wall-clock budget of this part.
+    WallClock,
+    /// SIGINT or SIGTERM (to the supervisor or to the learner).
+    Interrupted,
+    /// A process kept dying.
+    Failed,
+}
+
+impl Ending {
+    /// The supervisor's exit status for it.
+    pub fn exit_code(self) -> u8 {
+        match self {
+            Ending::Budget | Ending::WallClock => 0,
+            Ending::Interrupted => EXIT_INTERRUPTED,
+            Ending::Failed => 1,
+        }
+    }
+}
+
+/// Restarts of the learner or the daemon after which the run is given up.
+const MAX_RESTARTS: u32 = 5;
+
+fn say(line: &str) {
+    println!("[run] {line}");
+}
+
+/// The time now in UTC, RFC 3339 to the second.
+pub fn utc_now() -> String {
+    let secs = SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .unwrap_or_default()
+        .as_secs() as i64;
+    let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
+    // Civil date from days since 1970-01-01 (H. Hinnant's algorithm).
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1_460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let day = doy - (153 * mp + 2) / 5 + 1;
+    let month = if mp < 10 { mp + 3 } else { mp - 9 };
+    let year = yoe + era * 400 + i64::from(month <= 2);
+    format!(
+        "{year:04}-{month:02}-{day:02}T{:02}:{:02}:{:02}Z",
+        rem / 3600,
+        rem / 60 % 60,
+        rem % 60
+    )
+}
+
+/// The commit of the git tree holding `dir`, and whether its tracked files have changes;
+/// `unknown` outside a checkout.
+pub fn provenance(dir: &Path) -> (String, bool) {
+    let git = |args: &[&str]| {
+        std::process::Command::new("git")
+            .arg("-C")
+            .arg(dir)
+            .args(args)
+            .output()
+            .ok()
+            .filter(|o| o.status.success())
+            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+    };
+    match git(&["rev-parse", "HEAD"]) {
+        Some(commit) => {
+            let dirty = git(&["status", "--porcelain", "--untracked-files=no"])
+                .is_some_and(|s| !s.is_empty());
+            (commit, dirty)
+        }
+        None => ("unknown".to_string(), false),
+    }
+}
+
+/// A fresh run id: 16 hex digits from the time and this process.
+pub fn new_run_id() -> String {
+    let nanos = SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .unwrap_or_default()
+        .as_nanos() as u64;
+    let mixed = (nanos ^ (u64::from(std::process::id()) << 40)).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    format!("{mixed:016x}")
+}
+
+/// The manifest of this part of the run: its settings, and the parts before it.
+pub fn manifest(config: &RunConfig, before: Option<&RunManifest>, cores: usize) -> RunManifest {
+    let machine = this_machine();
+    let started = utc_now();
+    let (commit, dirty) = provenance(&config.bin_dir);
+    let mut parts = before.map(|m| m.parts.clone()).unwrap_or_default();
+    parts.push(RunPart {
+        started: started.clone(),
+        commit,
+        dirty,
+        machine: machine.clone(),
+        actors: config.actors,
+        learner_threads: config.learner_threads,
+        device: config.device.clone(),
+        updates: config.updates,
+    });
+    RunManifest {
+        run_id: Some(
+            before
+                .and_then(|m| m.run_id.clone())
+                .unwrap_or_else(new_run_id),
+        ),
+        map: config.map.as_str().to_string(),
+        method: config.method.clone(),
+        seed: config.seed,
+        actors: config.actors,
+        envs_per_actor: config.envs,
+        updates: config.updates,
+        wall_clock: config
+            .wall_clock
+            .as_ref()
+            .map_or("none".to_string(), |w| w.0.clone()),
+        learner_threads: config.learner_threads,
+        max_grad_norm: config.max_grad_norm.clone(),
+        device: config.device.clone(),
+        checkpoint_every: Some(config.checkpoint_every),
+        capacity: Some(config.capacity),
+        warmup: Some(config.warmup),
+        snapshot_secs: Some(config.snapshot_secs),
+        eval_episodes: Some(config.eval_episodes),
+        prefix: config.prefix.clone(),
+        resumed: config.resume,
+        started,
+        cores,
+        machine,
+        parts,
+    }
+}
+
+/// Runs `program args` to its end and returns its one-line complaint if it failed.
+fn check_with(program: &Path, args: &[String]) -> Result<()> {
+    let out = std::process::Command::new(program)
+        .args(args)
+        .arg("--check")
+        .output()
+        .with_context(|| format!("cannot start {}", program.display()))?;
+    if !out.status.success() {
+        bail!("{}", String::from_utf8_lossy(&out.stderr).trim());
+    }
+    Ok(())
+}
+
+/// Live iceoryx2 nodes under `prefix` (another run's processes, or a test's).
+fn live_nodes(prefix: &str) -> Result<usize> {
+    use iceoryx2::prelude::*;
+    let config = proto::run_config(prefix)?;
+    let mut alive = 0;
+    Node::<ipc::Service>::list(&config, |state| {
+        if matches!(state, NodeState::Alive(_) | NodeState::Inaccessible(_)) {
+            alive += 1;
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| anyhow::anyhow!("cannot list the iceoryx2 nodes of prefix {prefix}: {e:?}"))?;
+    Ok(alive)
+}
+
+/// Everything a run needs checked before its first process starts: the binaries, the
+/// daemon's and the learner's own checks, the prefix. Returns nothing started.
+pub fn preflight(config: &RunConfig) -> Result<()> {
+    for b in ["actor", "storage-daemon"] {
+        let p = config.bin_dir.join(b);
+        if !p.is_file() {
+            bail!("no {b} binary in {}", config.bin_dir.display());
+        }
+    }
+    if !config.learner_bin.is_file() {
+        if config.device == "cuda" {
+            bail!(
+                "--device cuda needs the GPU learner at {}: run deploy/cuda.sh build",
+                config.learner_bin.display()
+            );
+        }
+        bail!("no learner binary at {}", config.learner_bin.display());
+    }
+    check_with(
+        &config.bin_dir.join("storage-daemon"),
+        &config.daemon_args(),
+    )?;
+    check_with(&config.learner_bin, &config.learner_args(config.resume))?;
+    let alive = live_nodes(&config.prefix)?;
+    if alive > 0 {
+        bail!(
+            "the prefix {} is in use by a live run ({alive} process(es)); choose another \
+             --prefix",
+            config.prefix
+        );
+    }
+    Ok(())
+}
+
+/// The run's processes.
+struct Run<'a> {
+    config: &'a RunConfig,
+    daemon: Child,
+    learner: Child,
+    actors: Vec<Child>,
+    evaluator: Child,
+}
+
+impl Run<'_> {
+    fn start_daemon(config: &RunConfig) -> Result<Child> {
+        Ok(Child::start(
+            "daemon",
+            &config.bin_dir.join("storage-daemon"),
+            &config.daemon_args(),
+            &[],
+        )?)
+    }
+
+    fn start_learner(config: &RunConfig, resume: bool) -> Result<Child> {
+        Ok(Child::start(
+            "learner",
+            &config.learner_bin,
+            &config.learner_args(resume),
+            &[("RAYON_NUM_THREADS", config.learner_threads.to_string())],
+        )?)
+    }
+
+    fn start_actor(config: &RunConfig, i: u32) -> Result<Child> {
+        Ok(Child::start(
+            &format!("actor {i}"),
+            &config.bin_dir.join("actor"),
+            &config.actor_args(i),
+            &[("RAYON_NUM_THREADS", "1".to_string())],
+        )?)
+    }
+
+    /// Scores each new checkpoint as it appears (eval.csv, the learning curve); one thread.
+    fn start_evaluator(config: &RunConfig) -> Result<Child> {
+        Ok(Child::start(
+            "eval",
+            &config.bin_dir.join("actor"),
+            &config.eval_args(true),
+            &[("RAYON_NUM_THREADS", "1".to_string())],
+        )?)
+    }
+
+    fn start(config: &RunConfig) -> Result<Run<'_>> {
+        Ok(Run {
+            config,
+            daemon: Run::start_daemon(config)?,
+            learner: Run::start_learner(config, config.resume)?,
+            actors: (0..config.actors)
+                .map(|i| Run::start_actor(config, i))
+                .collect::<Result<_>>()?,
+            evaluator: Run::start_evaluator(config)?,
+        })
+    }
+
+    /// Watches the processes until the run ends; restarts what died.
+    fn supervise(&mut self, stop: &AtomicBool) -> Result<Ending> {
+        let started = Instant::now();
+        let (mut learner_restarts, mut daemon_restarts) = (0, 0);
+        let config = self.config;
+        loop {
+            std::thread::sleep(Duration::from_millis(200));
+            if stop.load(Ordering::Relaxed) {
+                say("stopping: interrupted");
+                return Ok(Ending::Interrupted);
+            }
+            if let Some((text, limit)) = &config.wall_clock
+                && started.elapsed() >= *limit
+            {
+                say(&format!("stopping: wall-clock budget of {text} reached"));
+                return Ok(Ending::WallClock);
+            }
+            if let Some(status) = self.learner.exited() {
+                match status.code() {
+                    Some(0) => {
+                        say("stopping: update budget reached");
+                        return Ok(Ending::Budget);
+                    }
+                    Some(c) if c == i32::from(EXIT_INTERRUPTED) => {
+                        say("stopping: the learner was stopped by a signal (interrupted)");
+                        return Ok(Ending::Interrupted);
+                    }
+                    _ => {}
+                }
+                learner_restarts += 1;
+                if learner_restarts > MAX_RESTARTS {
+                    say(&format!(
+                        "stopping: the learner died {learner_restarts} times (last exit {})",
+                        describe(status)
+                    ));
+                    return Ok(Ending::Failed);
+                }
+                let resume = !list_checkpoints(&config.run_dir)?.is_empty();
+                say(&if resume {
+                    format!(
+                        "the learner exited with {}; resuming it from its last checkpoint",
+                        describe(status)
+                    )
+                } else {
+                    format!(
+                        "the learner exited with {} before its first checkpoint; restarting it",
+                        describe(status)
+                    )
+                });
+                self.learner = Run::start_learner(config, resume)?;
+            }
+            if let Some(status) = self.daemon.exited() {
+                daemon_restarts += 1;
+                if daemon_restarts > MAX_RESTARTS {
+                    say(&format!(
+                        "stopping: the storage daemon died {daemon_restarts} times (last exit {})",
+                        describe(status)
+                    ));
+                    return Ok(Ending::Failed);
+                }
+                say(&format!(
+                    "the storage daemon exited with {}; restarting it from its snapshot",
+                    describe(status)
+                ));
+                self.daemon = Run::start_daemon(config)?;
+            }
+            if let Some(status) = self.evaluator.exited() {
+                say(&format!(
+                    "the evaluator exited with {}; restarting it",
+                    describe(status)
+                ));
+                self.evaluator = Run::start_evaluator(config)?;
+            }
+            for (i, actor) in self.actors.iter_mut().enumerate() {
+                if let Some(status) = actor.exited() {
+                    say(&format!(
+                        "{} exited with {}; restarting it",
+                        actor.tag(),
+                        describe(status)
+                    ));
+                    *actor = Run::start_actor(config, i as u32)?;
+                }
+            }
+        }
+    }
+
+    /// Stops every process, actors first (no more rollouts), then the learner (its last
+    /// checkpoint), the daemon (its last snapshot) and the evaluator.
+    fn stop(mut self) {
+        for actor in &mut self.actors {
+            actor.signal(libc::SIGTERM);
+        }
+        for actor in &mut self.actors {
+            actor.stop(Duration::from_secs(20));
+        }
+        self.learner.stop(Duration::from_secs(120));
+        self.daemon.stop(Duration::from_secs(120));
+        self.evaluator.stop(Duration::from_secs(20));
+    }
+}
+
+/// SIGINT and SIGTERM as a flag.
+pub fn stop_flag() -> Result<Arc<AtomicBool>> {
+    let flag = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, Arc::clone(&flag))
+            .context("cannot install the signal handlers")?;
+    }
+    Ok(flag)
+}
+
+/// Runs `config` (already checked by [`preflight`], its directory locked) to its end.
+pub fn run(config: &RunConfig, stop: &AtomicBool, cores: usize) -> Result<Ending> {
+    let finished = config.run_dir.join(FINISHED_FILE);
+    // Written again when this run reaches its budget.
+    match std::fs::remove_file(&finished) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+            return Err(e).with_context(|| format!("cannot remove {}", finished.display()));
+        }
+        _ => {}
+    }
+    say(&format!(
+        "{} on {}: {} actor(s) × {} env(s) on {cores} cores, budget {} updates{}; prefix {}; {}",
+        config.method,
+        config.map.as_str(),
+        config.actors,
+        config.envs,
+        config.updates,
+        config
+            .wall_clock
+            .as_ref()
+            .map_or(String::new(), |w| format!(", wall clock {}", w.0)),
+        config.prefix,
+        config.run_dir.display()
+    ));
+    for change in &config.changes {
+        say(&format!("resumed with a change: {change}"));
+    }
+    let mut run = Run::start(config)?;
+    let ending = run.supervise(stop);
+    run.stop();
+    let ending = ending?;
+    if ending == Ending::Budget {
+        std::fs::write(&finished, "update budget reached\n")
+            .with_context(|| format!("cannot write {}", finished.display()))?;
+    }
+    // A second Ctrl-C from here on skips the evaluation still to do.
+    stop.store(false, Ordering::Relaxed);
+    if !list_checkpoints(&config.run_dir)?.is_empty() {
+        say("evaluating the checkpoints not yet in eval.csv, the last one included");
+        let mut eval = Child::start(
+            "eval",
+            &config.bin_dir.join("actor"),
+            &config.eval_args(false),
+            &[],
+        )?;
+        match eval.wait_unless(|| stop.load(Ordering::Relaxed)) {
+            Some(s) if s.success() => {}
+            _ if stop.load(Ordering::Relaxed) => say("the evaluation was skipped (interrupted)"),
+            _ => say("the evaluation failed"),
+        }
+    }
+    let plot = std::process::Command::new(config.bin_dir.join("storage-daemon"))
+        .arg("plot")
+        .arg(&config.run_dir)
+        .output();
+    if !plot.is_ok_and(|o| o.status.success()) {
+        say("drawing the figures failed");
+    }
+    if let Err(e) = proto::services::remove_stale_files(&config.prefix) {
+        say(&format!(
+            "cannot remove the prefix's shared-memory files: {e}"
+        ));
+    }
+    say(&format!(
+        "done: {} (figures in {}/plots)",
+        config.run_dir.display(),
+        config.run_dir.display()
+    ));
+    Ok(ending)
+}
