@@ -6,7 +6,9 @@ use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
 use proto::{Action, MapName};
 
-use crate::{acting, bench, eval, ipc_bench, picture, random_agent, summary, video};
+use report::summary;
+
+use crate::{acting, bench, eval, ipc_bench, picture, random_agent, video};
 use sim::{Env, seeded_rng, uniform_index};
 
 /// The L-SA actor and its built-in first-person simulator.
@@ -38,6 +40,12 @@ pub enum Command {
     /// Summarise an experiment's runs: mean ± std curves over seeds, final and best success,
     /// SEI against a baseline, comparison figures and a markdown table.
     Summary(SummaryArgs),
+    /// Draw a run directory's figures into its plots/ folder (the supervisor does this every
+    /// 30 s during a run and at its end).
+    Plot {
+        /// The run directory.
+        run_dir: PathBuf,
+    },
     /// Act in a training run: play episodes with the learner's policy, send rollouts, goal
     /// states and results over iceoryx2 (until SIGINT or SIGTERM).
     Run(ActArgs),
@@ -335,6 +343,11 @@ pub fn run(cli: Cli) -> Result<()> {
                 args.markdown.as_deref(),
             )?;
             print!("{md}");
+        }
+        Command::Plot { run_dir } => {
+            for f in report::figures::draw_all(&run_dir)? {
+                println!("{}", f.display());
+            }
         }
         Command::Run(args) => {
             proto::ServiceNames::new(&args.prefix)?;

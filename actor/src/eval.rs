@@ -105,7 +105,7 @@ pub fn load_policy(path: &Path) -> Result<(Policy, MapName, u64)> {
         &ModelConfig::paper(map.targets().len()),
         SeededInit::inference_builder(0, &Device::Cpu),
     )?;
-    let (_, counters) = learner::checkpoint::load(path, &policy, map.as_str())?;
+    let counters = model::checkpoint::load_weights(path, &policy, map.as_str())?;
     let updates = updates_of(path).unwrap_or(counters.updates);
     Ok((policy, map, updates))
 }
@@ -215,10 +215,10 @@ pub fn goal_state_values(
     per_target: usize,
 ) -> Result<Vec<Option<f64>>> {
     let n = map.targets().len();
-    if !storage_daemon::snapshot::exists(run_dir) {
+    if !proto::snapshot::exists(run_dir) {
         return Ok(vec![None; n]);
     }
-    let newest = storage_daemon::snapshot::newest_goal_states(run_dir, per_target)?;
+    let newest = proto::snapshot::newest_goal_states(run_dir, per_target)?;
     if newest.map != map.as_str() {
         bail!(
             "the goal storage of {} is of map {}, the checkpoint of {map}",
@@ -365,7 +365,7 @@ impl Evaluation {
 /// an older file the columns it lacks.
 pub fn record(run_dir: &Path, map: MapName, evaluation: &Evaluation) -> Result<()> {
     use std::io::Write;
-    let path = run_dir.join("eval.csv");
+    let path = run_dir.join(proto::run_files::EVAL_CSV);
     let fresh = !path.exists();
     if !fresh && proto::run_files::upgrade_csv_columns(&path, &Evaluation::csv_header(map))? {
         tracing::info!("{}: added the columns of this version", path.display());
@@ -393,7 +393,7 @@ pub fn values_or_warn(policy: &Policy, run_dir: &Path, map: MapName) -> Vec<Opti
 
 /// The update counts already in the run's `eval.csv`.
 pub fn recorded_updates(run_dir: &Path) -> Result<Vec<u64>> {
-    let path = run_dir.join("eval.csv");
+    let path = run_dir.join(proto::run_files::EVAL_CSV);
     if !path.exists() {
         return Ok(Vec::new());
     }
@@ -493,67 +493,6 @@ mod tests {
         assert_eq!(t[2].goal_state_value, Some(-0.25));
     }
 
-    /// A snapshot holding 12 goal states of Card (the two oldest black, the ten newest
-    /// grey) and one of Skull: Card's value is the mean of the ten newest, each valued alone
-    /// with Card as the instruction and a zero LSTM state; Armor and Bonus have none; without
-    /// a snapshot nothing is valued.
-    #[test]
-    fn goal_state_values_are_of_the_newest_ten_per_target() {
-        use storage_daemon::{config::DaemonConfig, state::State, storage::Entry};
-        let dir = std::env::temp_dir().join(format!("lsa-values-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        let map = MapName::Studio2N2H;
-        let policy = Policy::new(
-            &ModelConfig::paper(4),
-            SeededInit::inference_builder(9, &Device::Cpu),
-        )
-        .unwrap();
-        assert_eq!(
-            goal_state_values(&policy, &dir, map, 10).unwrap(),
-            vec![None; 4]
-        );
-        let mut state = State::new(DaemonConfig::new(map, "lsa").unwrap());
-        let stack = |i: usize| -> Vec<u8> {
-            let base = if i < 2 { 0 } else { 60 + 13 * i };
-            (0..STACK_BYTES).map(|p| (base + p % 7) as u8).collect()
-        };
-        let entry = |label| Entry {
-            label,
-            actor_id: 0,
-            episode_id: 0,
-            arrival_update: 0,
-        };
-        for i in 0..12 {
-            state.add_goal(entry(0), &stack(i)).unwrap();
-        }
-        state.add_goal(entry(2), &stack(20)).unwrap();
-        storage_daemon::snapshot::write(&state, &dir).unwrap();
-        let alone = |s: Vec<u8>, x: u32| -> f64 {
-            let zero = Tensor::zeros((1, 256), candle_core::DType::F32, &Device::Cpu).unwrap();
-            let out = policy
-                .step(
-                    &Tensor::from_vec(s, (1, 16, 42, 42), &Device::Cpu).unwrap(),
-                    &Tensor::from_vec(vec![x], 1, &Device::Cpu).unwrap(),
-                    &LstmState {
-                        h: zero.clone(),
-                        c: zero,
-                    },
-                )
-                .unwrap();
-            f64::from(out.value.to_vec1::<f32>().unwrap()[0])
-        };
-        let card = (2..12).map(|i| alone(stack(i), 0)).sum::<f64>() / 10.0;
-        let values = goal_state_values(&policy, &dir, map, 10).unwrap();
-        assert!(
-            (values[0].unwrap() - card).abs() < 1e-5,
-            "{values:?} vs {card}"
-        );
-        assert!((values[2].unwrap() - alone(stack(20), 2)).abs() < 1e-5);
-        assert_eq!((values[1], values[3]), (None, None));
-        std::fs::remove_dir_all(dir).unwrap();
-    }
-
     /// An eval.csv of the version before the goal-state values (9 columns) gains the four
     /// value columns, empty in its rows, before a new row is appended; one with a column this
     /// version does not write is refused and left as it is.
@@ -562,7 +501,7 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("lsa-upgrade-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("eval.csv");
+        let path = dir.join(proto::run_files::EVAL_CSV);
         std::fs::write(
             &path,
             "updates,episodes,success_rate,ci_low,ci_high,sr_Card,sr_Armor,sr_Skull,sr_Bonus\n\

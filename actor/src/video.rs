@@ -18,7 +18,7 @@ use model::Policy;
 use nalgebra::Point2;
 use proto::rollout::Outcome;
 use proto::{FRAME_BYTES, MapName, OBS_HEIGHT, OBS_WIDTH, PLANE_BYTES, STACK_BYTES};
-use storage_daemon::font;
+use report::font;
 
 use crate::eval::play_greedy_watched;
 use crate::picture::top_down;

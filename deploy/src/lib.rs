@@ -3,7 +3,7 @@
 //! fresh iceoryx2 prefix, restarts a dead actor or daemon (the daemon from its snapshot) and
 //! resumes a dead learner from its last checkpoint; at the update budget, the wall clock or
 //! SIGINT/SIGTERM it stops them in order, scores the checkpoints not yet evaluated, draws the
-//! figures and removes the prefix's shared-memory files.
+//! figures (also every 30 s during the run) and removes the prefix's shared-memory files.
 //!
 //! A run reached its budget when the learner exited 0; `finished` is written then and only
 //! then, so an interrupted run is continued by `--resume` (and by `experiment.sh`).
@@ -47,6 +47,9 @@ impl Ending {
         }
     }
 }
+
+/// How often the figures in `plots/` are redrawn during a run.
+const FIGURES_EVERY: Duration = Duration::from_secs(30);
 
 /// Restarts of the learner or the daemon after which the run is given up.
 const MAX_RESTARTS: u32 = 5;
@@ -288,8 +291,16 @@ impl Run<'_> {
         let started = Instant::now();
         let (mut learner_restarts, mut daemon_restarts) = (0, 0);
         let config = self.config;
+        let mut figures_drawn = Instant::now();
         loop {
             std::thread::sleep(Duration::from_millis(200));
+            if figures_drawn.elapsed() >= FIGURES_EVERY {
+                // The CSV files may be mid-row: a failure here is said and retried next time.
+                if let Err(e) = report::figures::draw_all(&config.run_dir) {
+                    say(&format!("cannot draw the figures yet: {e:#}"));
+                }
+                figures_drawn = Instant::now();
+            }
             if stop.load(Ordering::Relaxed) {
                 say("stopping: interrupted");
                 return Ok(Ending::Interrupted);
@@ -445,12 +456,8 @@ pub fn run(config: &RunConfig, stop: &AtomicBool, cores: usize) -> Result<Ending
             _ => say("the evaluation failed"),
         }
     }
-    let plot = std::process::Command::new(config.bin_dir.join("storage-daemon"))
-        .arg("plot")
-        .arg(&config.run_dir)
-        .output();
-    if !plot.is_ok_and(|o| o.status.success()) {
-        say("drawing the figures failed");
+    if let Err(e) = report::figures::draw_all(&config.run_dir) {
+        say(&format!("drawing the figures failed: {e:#}"));
     }
     if let Err(e) = proto::services::remove_stale_files(&config.prefix) {
         say(&format!(

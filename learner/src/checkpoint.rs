@@ -14,83 +14,12 @@ use std::fs::File;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use safetensors::tensor::{Dtype, SafeTensors, TensorView};
+use safetensors::tensor::{Dtype, TensorView};
 
 use crate::optim::{AmsGrad, AmsGradConfig, Moments};
 use model::Policy;
-use model::tensor_ops::overwrite;
-
-/// The `format` metadata value of this layout.
-pub const FORMAT: &str = "lsa-learner-2";
-/// The format before checksums; read without one.
-const FORMAT_WITHOUT_CHECKSUM: &str = "lsa-learner-1";
-
-/// The CRC-32 of `(name, bytes)` pairs taken in name order, as 8 hex digits.
-fn checksum<'a>(tensors: impl IntoIterator<Item = (&'a str, &'a [u8])>) -> String {
-    let mut sorted: Vec<(&str, &[u8])> = tensors.into_iter().collect();
-    sorted.sort_unstable_by_key(|(name, _)| *name);
-    let mut hasher = crc32fast::Hasher::new();
-    for (name, bytes) in sorted {
-        hasher.update(name.as_bytes());
-        hasher.update(&(bytes.len() as u64).to_le_bytes());
-        hasher.update(bytes);
-    }
-    format!("{:08x}", hasher.finalize())
-}
-
-/// The learner's counters saved with a checkpoint.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub struct Counters {
-    /// Updates (episodes' gradients) applied.
-    pub updates: u64,
-    /// Episodes received.
-    pub episodes: u64,
-    /// Version of the weights (increases with every optimizer step).
-    pub weights_version: u64,
-}
-
-/// Why a checkpoint could not be written or read; each prints as one line naming the file.
-#[derive(Debug, thiserror::Error)]
-pub enum CheckpointError {
-    /// The file could not be read or written.
-    #[error("checkpoint {}: {source}", path.display())]
-    Io {
-        /// The checkpoint file.
-        path: PathBuf,
-        /// What the OS said.
-        source: std::io::Error,
-    },
-    /// The file is not a readable checkpoint (truncated, not safetensors, bad metadata).
-    #[error("checkpoint {} is corrupt: {reason}", path.display())]
-    Corrupt {
-        /// The checkpoint file.
-        path: PathBuf,
-        /// What is wrong with it.
-        reason: String,
-    },
-    /// The checkpoint was written for another map.
-    #[error("checkpoint {} is for map {found}, not {expected}", path.display())]
-    WrongMap {
-        /// The checkpoint file.
-        path: PathBuf,
-        /// The map of this run.
-        expected: String,
-        /// The map in the file.
-        found: String,
-    },
-    /// A tensor's shape does not match the network.
-    #[error("checkpoint {}: {name} has shape {found:?}, the network needs {expected:?}", path.display())]
-    WrongShape {
-        /// The checkpoint file.
-        path: PathBuf,
-        /// The tensor.
-        name: String,
-        /// The shape the network needs.
-        expected: Vec<usize>,
-        /// The shape in the file.
-        found: Vec<usize>,
-    },
-}
+use model::checkpoint::{Checkpoint, checksum, read_bytes};
+pub use model::checkpoint::{CheckpointError, Counters, FORMAT};
 
 fn to_bytes(values: &[f32]) -> Vec<u8> {
     values.iter().flat_map(|v| v.to_le_bytes()).collect()
@@ -194,110 +123,36 @@ pub fn load(
     policy: &Policy,
     map: &str,
 ) -> Result<(AmsGrad, Counters), CheckpointError> {
-    let bytes = std::fs::read(path).map_err(|source| CheckpointError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    let corrupt = |reason: String| CheckpointError::Corrupt {
-        path: path.to_path_buf(),
-        reason,
-    };
-    let (_, header) = SafeTensors::read_metadata(&bytes).map_err(|e| corrupt(e.to_string()))?;
-    let file = SafeTensors::deserialize(&bytes).map_err(|e| corrupt(e.to_string()))?;
-    let metadata = header.metadata().clone().unwrap_or_default();
-    let field = |key: &str| {
-        metadata
-            .get(key)
-            .ok_or_else(|| corrupt(format!("no `{key}` in the metadata")))
-    };
-    let format = field("format")?;
-    if format == FORMAT {
-        let expected = field("crc32")?;
-        let found = checksum(
-            file.tensors()
-                .iter()
-                .map(|(name, view)| (name.as_str(), view.data())),
-        );
-        if &found != expected {
-            return Err(corrupt(format!(
-                "its tensors' checksum is {found}, the file says {expected} (damaged data)"
-            )));
-        }
-    } else if format != FORMAT_WITHOUT_CHECKSUM {
-        return Err(corrupt(format!("format {format}, expected {FORMAT}")));
-    }
-    let found_map = field("map")?;
-    if found_map != map {
-        return Err(CheckpointError::WrongMap {
-            path: path.to_path_buf(),
-            expected: map.to_string(),
-            found: found_map.clone(),
-        });
-    }
-    let number = |key: &str| {
-        field(key)?
-            .parse::<u64>()
-            .map_err(|e| corrupt(format!("`{key}`: {e}")))
-    };
-    let real = |key: &str| {
-        field(key)?
-            .parse::<f64>()
-            .map_err(|e| corrupt(format!("`{key}`: {e}")))
-    };
-    let counters = Counters {
-        updates: number("updates")?,
-        episodes: number("episodes")?,
-        weights_version: number("weights_version")?,
-    };
-    let steps = number("optimizer_steps")?;
+    let bytes = read_bytes(path)?;
+    let file = Checkpoint::parse(path, &bytes, map)?;
+    let counters = file.counters()?;
+    let steps = file.number("optimizer_steps")?;
     let config = AmsGradConfig {
-        lr: real("lr")?,
-        beta1: real("beta1")?,
-        beta2: real("beta2")?,
-        eps: real("eps")?,
+        lr: file.real("lr")?,
+        beta1: file.real("beta1")?,
+        beta2: file.real("beta2")?,
+        eps: file.real("eps")?,
     };
-    let read = |name: &str, expected: &[usize]| -> Result<Vec<f32>, CheckpointError> {
-        let view = file
-            .tensor(name)
-            .map_err(|_| corrupt(format!("no tensor {name}")))?;
-        if view.dtype() != Dtype::F32 {
-            return Err(corrupt(format!("{name} is {:?}, not F32", view.dtype())));
-        }
-        if view.shape() != expected {
-            return Err(CheckpointError::WrongShape {
-                path: path.to_path_buf(),
-                name: name.to_string(),
-                expected: expected.to_vec(),
-                found: view.shape().to_vec(),
-            });
-        }
-        Ok(view
-            .data()
-            .chunks_exact(4)
-            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-            .collect())
-    };
-    let mut params = Vec::new();
+    let params = file.params_for(policy)?;
     let mut moments = Vec::new();
     for (name, t) in policy.params() {
         let shape = t.dims();
-        params.push(read(name, shape)?);
         let [m, v, v_max] = moment_names(name);
         moments.push(Moments {
-            m: read(&m, shape)?,
-            v: read(&v, shape)?,
-            v_max: read(&v_max, shape)?,
+            m: file.tensor(&m, shape)?,
+            v: file.tensor(&v, shape)?,
+            v_max: file.tensor(&v_max, shape)?,
         });
     }
-    for ((_, t), values) in policy.params().iter().zip(&params) {
-        overwrite(t, values).map_err(|e| corrupt(e.to_string()))?;
-    }
+    file.overwrite(policy, &params)?;
     Ok((AmsGrad::from_state(config, steps, moments), counters))
 }
 
 #[cfg(test)]
 mod tests {
     use candle_core::Device;
+    use model::checkpoint::FORMAT_WITHOUT_CHECKSUM;
+    use safetensors::tensor::SafeTensors;
 
     use super::*;
     use crate::optim::AmsGradConfig;

@@ -91,19 +91,6 @@ struct RunArgs {
     device: DeviceKind,
 }
 
-/// The methods the daemon knows; the learner only needs to know whether SupCon is on.
-const METHODS: [&str; 9] = [
-    "lsa",
-    "gdan",
-    "a5c",
-    "a3c",
-    "uniform-sampling",
-    "a5c-sampling",
-    "adaptive-sampling",
-    "a5c-querying",
-    "active-querying",
-];
-
 /// `off`, or a positive finite number.
 fn parse_max_grad_norm(text: &str) -> Result<Option<f64>, String> {
     if text == "off" {
@@ -119,13 +106,7 @@ fn parse_max_grad_norm(text: &str) -> Result<Option<f64>, String> {
 
 fn learner_options(args: RunArgs) -> Result<(LearnerOptions, bool), String> {
     let map: MapName = args.map.parse().map_err(|e: UnknownMap| e.to_string())?;
-    if !METHODS.contains(&args.method.as_str()) {
-        return Err(format!(
-            "unknown method `{}` (known: {})",
-            args.method,
-            METHODS.join(", ")
-        ));
-    }
+    proto::methods::check_method(&args.method)?;
     proto::ServiceNames::new(&args.prefix).map_err(|e| e.to_string())?;
     let max_grad_norm = parse_max_grad_norm(&args.max_grad_norm)?;
     Ok((
@@ -133,7 +114,7 @@ fn learner_options(args: RunArgs) -> Result<(LearnerOptions, bool), String> {
             run_dir: args.run_dir,
             prefix: args.prefix,
             map,
-            supcon: args.method != "a3c",
+            supcon: proto::methods::uses_supcon(&args.method),
             supcon_batch: args.supcon_batch as usize,
             episodes_per_step: args.episodes_per_step as usize,
             max_grad_norm,

@@ -17,14 +17,14 @@ use candle_core::{Device, Tensor};
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use proto::rollout::{Outcome, Rollout};
-use proto::run_files::{checkpoint_path, list_checkpoints};
+use proto::run_files::{LEARNER_CSV, LEARNER_JSON, checkpoint_path, list_checkpoints};
+use proto::sampling_client::DaemonClient;
 use proto::weights::WeightsHeader;
 use proto::{
     MAX_EPISODE_STEPS, MapName, NUM_ACTIONS, PROTOCOL_VERSION, STACK_BYTES, ServiceNames,
     Versioned, run_config,
 };
 use serde::Serialize;
-use storage_daemon::client::DaemonClient;
 use tracing::{info, warn};
 
 use crate::checkpoint::{self, Counters};
@@ -63,10 +63,6 @@ pub struct LearnerOptions {
     pub device: DeviceKind,
 }
 
-/// The learner's configuration file in the run directory.
-pub const CONFIG_FILE: &str = "learner.json";
-/// Its metrics file.
-pub const CSV_FILE: &str = "learner.csv";
 /// The columns of `learner.csv`. `entropy` is the policy's entropy summed over an episode's
 /// steps (mean per update); `entropy_per_step` is the mean per agent step, at most ln 3 =
 /// 1.0986 nats, where a policy that has learned nothing stays.
@@ -291,10 +287,10 @@ pub fn run(options: LearnerOptions) -> Result<Stopped> {
         .with_context(|| format!("cannot create {}", options.run_dir.display()))?;
     let (mut trainer, mut counters) = starting_point(&options, Damaged::MoveAside)?;
     std::fs::write(
-        options.run_dir.join(CONFIG_FILE),
+        options.run_dir.join(LEARNER_JSON),
         serde_json::to_string_pretty(&options)? + "\n",
     )?;
-    let mut csv = open_csv(&options.run_dir.join(CSV_FILE), options.resume)?;
+    let mut csv = open_csv(&options.run_dir.join(LEARNER_CSV), options.resume)?;
     let device = trainer.policy.device().clone();
     let n_targets = options.map.targets().len();
     let n_params = trainer.policy.n_params();

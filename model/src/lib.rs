@@ -9,6 +9,7 @@
 //! the function and its gradients; it does not own the losses, the optimiser or checkpoints
 //! (the learner's), nor acting (the actor's).
 
+pub mod checkpoint;
 pub mod conv;
 mod direct;
 mod fused;

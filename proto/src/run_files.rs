@@ -11,6 +11,24 @@ use std::path::{Path, PathBuf};
 /// tells a finished run from an interrupted one by it.
 pub const EXIT_INTERRUPTED: u8 = 130;
 
+/// The learner's settings (written by the learner at each start).
+pub const LEARNER_JSON: &str = "learner.json";
+/// The learner's metrics, a row every few seconds.
+pub const LEARNER_CSV: &str = "learner.csv";
+/// The storage daemon's resolved configuration.
+pub const DAEMON_JSON: &str = "storage-daemon.json";
+/// The storage daemon's metrics, a row per target per report.
+pub const STORAGE_CSV: &str = "storage.csv";
+/// The columns of `storage.csv`.
+pub const STORAGE_CSV_HEADER: &str = "unix_time,learner_updates,goal_states,target,name,stored,\
+    storage_share,sampling_ratio,querying_ratio,richness,success_rate,focused";
+/// The evaluations of the run's checkpoints (written by `actor eval`).
+pub const EVAL_CSV: &str = "eval.csv";
+/// The goal storage on disk (written by the daemon).
+pub const SNAPSHOT_FILE: &str = "storage.snapshot";
+/// The folder of the run's figures.
+pub const PLOTS_DIR: &str = "plots";
+
 /// The folder of the checkpoints.
 pub fn checkpoints_dir(run_dir: &Path) -> PathBuf {
     run_dir.join("checkpoints")

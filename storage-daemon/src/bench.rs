@@ -15,7 +15,7 @@ use proto::goal::GoalState;
 use proto::{PROTOCOL_VERSION, STACK_BYTES, ServiceNames, run_config};
 use serde_json::json;
 
-use crate::client::DaemonClient;
+use proto::sampling_client::DaemonClient;
 
 /// Options of the benchmark.
 #[derive(Args)]

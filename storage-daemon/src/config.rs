@@ -246,6 +246,12 @@ mod tests {
     }
 
     #[test]
+    fn every_method_of_the_contract_has_a_preset_and_no_other() {
+        let names: Vec<&str> = PRESETS.iter().map(|p| p.0).collect();
+        assert_eq!(names, proto::methods::METHODS);
+    }
+
+    #[test]
     fn rule_names_round_trip_and_unknown_ones_are_named() {
         for (name, s) in SAMPLING_NAMES {
             assert_eq!(name.parse::<Sampling>(), Ok(s));

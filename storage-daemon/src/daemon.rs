@@ -4,8 +4,9 @@
 //! for them), then the goal states and episode results the actors sent (a bounded number per
 //! pass, so a burst cannot delay a request by more than a few milliseconds), then, when due,
 //! publish the querying distribution (every 20 ms), a report (`storage.csv` and a log line) and
-//! a snapshot (by a forked child, see [`SnapshotWriter`]), and every 30 s the figures. SIGINT or SIGTERM ends the loop; the
-//! final snapshot is written in place before exit.
+//! a snapshot (by a forked child, see [`SnapshotWriter`]). SIGINT or SIGTERM ends the loop;
+//! the final snapshot is written in place before exit. The run's figures are not the daemon's:
+//! the supervisor draws them (crate `report`).
 
 use std::fs::{File, OpenOptions};
 use std::io::{BufWriter, Write};
@@ -17,6 +18,7 @@ use iceoryx2::prelude::*;
 use proto::goal::GoalState;
 use proto::querying::QueryingDistribution;
 use proto::rollout::Outcome;
+use proto::run_files::{DAEMON_JSON, STORAGE_CSV, STORAGE_CSV_HEADER};
 use proto::sampling::MAX_SUPCON_BATCH;
 use proto::{MAX_TARGETS, PROTOCOL_VERSION, STACK_BYTES, ServiceNames, Versioned, run_config};
 use tracing::{info, warn};
@@ -26,15 +28,7 @@ use crate::snapshot;
 use crate::state::State;
 use crate::storage::Entry;
 
-/// The daemon's configuration file in the run directory.
-pub const CONFIG_FILE: &str = "storage-daemon.json";
-/// Its metrics file.
-pub const CSV_FILE: &str = "storage.csv";
-pub(crate) const CSV_HEADER: &str = "unix_time,learner_updates,goal_states,target,name,stored,storage_share,\
-                          sampling_ratio,querying_ratio,richness,success_rate,focused";
-
 const PUBLISH_EVERY: Duration = Duration::from_millis(20);
-const FIGURES_EVERY: Duration = Duration::from_secs(30);
 const CYCLE: Duration = Duration::from_micros(200);
 /// Goal states and results taken per pass before requests are looked at again.
 const INGEST_PER_PASS: usize = 64;
@@ -93,7 +87,7 @@ pub fn open_state(run_dir: &Path, config: &DaemonConfig) -> Result<State> {
             "restored {} goal states, {} learner updates from {} in {:.1} s",
             state.storage().len(),
             state.learner_updates(),
-            run_dir.join(snapshot::FILE_NAME).display(),
+            run_dir.join(proto::run_files::SNAPSHOT_FILE).display(),
             started.elapsed().as_secs_f64()
         );
         Ok(state)
@@ -117,8 +111,8 @@ pub fn run(options: Options) -> Result<()> {
     }
     let mut state = open_state(&run_dir, &config)?;
     let json = serde_json::to_string_pretty(&config)?;
-    std::fs::write(run_dir.join(CONFIG_FILE), json + "\n")?;
-    let mut csv = open_csv(&run_dir.join(CSV_FILE))?;
+    std::fs::write(run_dir.join(DAEMON_JSON), json + "\n")?;
+    let mut csv = open_csv(&run_dir.join(STORAGE_CSV))?;
 
     let names = ServiceNames::new(&prefix)?;
     let node = NodeBuilder::new()
@@ -162,7 +156,6 @@ pub fn run(options: Options) -> Result<()> {
     let mut last_snapshot = Instant::now();
     let mut changed = false;
     let mut writer = SnapshotWriter::default();
-    let mut last_figures = Instant::now();
     let mut was_warming = state.warming_up();
     let mut served = 0u64;
     let mut served_since = 0u64;
@@ -290,12 +283,6 @@ pub fn run(options: Options) -> Result<()> {
             served_since = 0;
             last_report = Instant::now();
         }
-        if last_figures.elapsed() >= FIGURES_EVERY {
-            if let Err(e) = crate::figures::draw_all(&run_dir) {
-                warn!("cannot draw the figures: {e:#}");
-            }
-            last_figures = Instant::now();
-        }
         writer.poll(&run_dir);
         if changed
             && !writer.busy()
@@ -311,7 +298,6 @@ pub fn run(options: Options) -> Result<()> {
     report(&state, &mut csv, 0.0)?;
     writer.abandon(&run_dir);
     write_snapshot(&state, &run_dir, "final snapshot")?;
-    crate::figures::draw_all(&run_dir)?;
     info!("stopped after serving {served} SupCon batches");
     Ok(())
 }
@@ -449,7 +435,7 @@ fn open_csv(path: &Path) -> Result<BufWriter<File>> {
     if !fresh {
         let text = std::fs::read_to_string(path)?;
         let header = text.lines().next().unwrap_or_default();
-        if header != CSV_HEADER {
+        if header != STORAGE_CSV_HEADER {
             bail!(
                 "{} has another header than this daemon writes; move it away to start a new one",
                 path.display()
@@ -463,7 +449,7 @@ fn open_csv(path: &Path) -> Result<BufWriter<File>> {
         .with_context(|| format!("cannot open {}", path.display()))?;
     let mut csv = BufWriter::new(file);
     if fresh {
-        writeln!(csv, "{CSV_HEADER}")?;
+        writeln!(csv, "{STORAGE_CSV_HEADER}")?;
     }
     Ok(csv)
 }

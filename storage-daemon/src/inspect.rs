@@ -7,13 +7,13 @@ use anyhow::{Context, Result, bail};
 use serde_json::json;
 
 use crate::config::DaemonConfig;
-use crate::daemon::CONFIG_FILE;
 use crate::snapshot;
 use crate::state::State;
+use proto::run_files::DAEMON_JSON;
 
 /// Reads the run's configuration and snapshot.
 pub fn load(run_dir: &Path) -> Result<State> {
-    let config_path = run_dir.join(CONFIG_FILE);
+    let config_path = run_dir.join(DAEMON_JSON);
     if !run_dir.is_dir() {
         bail!("no run directory {}", run_dir.display());
     }
@@ -25,7 +25,7 @@ pub fn load(run_dir: &Path) -> Result<State> {
         bail!(
             "{} holds no {} yet (the daemon writes one every {} s and when it stops)",
             run_dir.display(),
-            snapshot::FILE_NAME,
+            proto::run_files::SNAPSHOT_FILE,
             config.snapshot_secs
         );
     }

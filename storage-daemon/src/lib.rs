@@ -9,18 +9,14 @@
 //! - [`state`]: the rules applied to the storage and the counts, as the daemon runs them;
 //! - [`snapshot`]: that state on disk;
 //! - [`config`]: methods, presets and the checked configuration;
-//! - [`daemon`]: the process over iceoryx2; [`client`]: how others ask it for batches;
-//! - [`inspect`] and [`bench`]: the commands of the same names;
-//! - [`figures`]: a run's PNG figures, drawn by [`plot`] with the pixel [`font`].
+//! - [`daemon`]: the process over iceoryx2 (others ask it for batches through
+//!   `proto::sampling_client`);
+//! - [`inspect`] and [`bench`]: the commands of the same names.
 
 pub mod bench;
-pub mod client;
 pub mod config;
 pub mod daemon;
-pub mod figures;
-pub mod font;
 pub mod inspect;
-pub mod plot;
 pub mod rules;
 pub mod snapshot;
 pub mod state;

@@ -29,11 +29,6 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
-    /// Draw the figures of a run directory into its plots/ folder.
-    Plot {
-        /// The run directory.
-        run_dir: PathBuf,
-    },
     /// Remove the shared-memory files a run left behind (only when none of its processes
     /// is alive).
     Cleanup {
@@ -158,11 +153,6 @@ fn main() -> ExitCode {
         Command::Inspect { run_dir, json } => {
             inspect::render(&run_dir, json).and_then(|text| Ok(proto::usage::print_report(&text)?))
         }
-        Command::Plot { run_dir } => storage_daemon::figures::draw_all(&run_dir).map(|files| {
-            for f in files {
-                println!("{}", f.display());
-            }
-        }),
         Command::Cleanup { prefix } => proto::services::remove_stale_files(&prefix)
             .with_context(|| format!("cannot remove the files of run {prefix}"))
             .map(|n| println!("removed {n} shared-memory entries of run {prefix}")),

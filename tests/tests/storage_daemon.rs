@@ -8,8 +8,8 @@ use iceoryx2::prelude::*;
 use proto::episode::EpisodeResult;
 use proto::goal::GoalState;
 use proto::querying::QueryingDistribution;
+use proto::sampling_client::DaemonClient;
 use proto::{PROTOCOL_VERSION, STACK_BYTES, ServiceNames, run_config};
-use storage_daemon::client::DaemonClient;
 use tests::{Process, Scratch, assert_one_line_error, run, unique_prefix, wait_for};
 
 const LONG: Duration = Duration::from_secs(30);
@@ -102,7 +102,7 @@ impl Actor {
 
 /// Label counts of a batch, after checking every stack is a goal state of its label byte for
 /// byte: label 0 was sent as episodes 0..20, label 1 as 20..40.
-fn label_counts(batch: &storage_daemon::client::Batch) -> [usize; 4] {
+fn label_counts(batch: &proto::sampling_client::Batch) -> [usize; 4] {
     let mut counts = [0; 4];
     for i in 0..batch.count as usize {
         let label = batch.labels[i];

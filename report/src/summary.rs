@@ -10,10 +10,10 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+use crate::figures::Table;
+use crate::plot::{Chart, Series};
 use anyhow::{Context, Result, bail};
 use serde::Serialize;
-use storage_daemon::figures::Table;
-use storage_daemon::plot::{Chart, Series};
 
 /// One run's evaluation curve.
 #[derive(Debug, Clone, PartialEq)]
@@ -64,12 +64,14 @@ impl RunInfo {
             .ok()
             .and_then(|t| serde_json::from_str(&t).ok())
             .unwrap_or_default();
-        let training_secs = Table::read(&dir.join("learner.csv")).ok().and_then(|t| {
-            let c = t.column("unix_time").ok()?;
-            let first = Table::number(t.rows().first()?, c);
-            let last = Table::number(t.rows().last()?, c);
-            (last >= first).then_some(last - first)
-        });
+        let training_secs = Table::read(&dir.join(proto::run_files::LEARNER_CSV))
+            .ok()
+            .and_then(|t| {
+                let c = t.column("unix_time").ok()?;
+                let first = Table::number(t.rows().first()?, c);
+                let last = Table::number(t.rows().last()?, c);
+                (last >= first).then_some(last - first)
+            });
         RunInfo {
             updates_budget: run["updates"].as_u64(),
             wall_clock: run["wall_clock"].as_str().unwrap_or("none").to_string(),
@@ -177,7 +179,7 @@ pub fn read_run(dir: &Path) -> Result<RunCurve> {
     let method =
         text("method").with_context(|| format!("{}/run.json names no method", dir.display()))?;
     let seed = run["seed"].as_u64().unwrap_or(1);
-    let eval = dir.join("eval.csv");
+    let eval = dir.join(proto::run_files::EVAL_CSV);
     if !eval.exists() {
         bail!("{} has no evaluation yet (eval.csv)", dir.display());
     }

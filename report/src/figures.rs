@@ -8,8 +8,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 
-use crate::daemon::CSV_FILE;
 use crate::plot::{Chart, Series};
+use proto::run_files::{EVAL_CSV, LEARNER_CSV, PLOTS_DIR, STORAGE_CSV};
 
 /// A CSV file read by column name.
 pub struct Table {
@@ -82,11 +82,11 @@ pub fn grouped_series(table: &Table, group: &str, x: &str, y: &str) -> Result<Ve
 
 /// Draws every figure the run directory has data for; returns the files written.
 pub fn draw_all(run_dir: &Path) -> Result<Vec<PathBuf>> {
-    let plots = run_dir.join("plots");
+    let plots = run_dir.join(PLOTS_DIR);
     std::fs::create_dir_all(&plots)
         .with_context(|| format!("cannot create {}", plots.display()))?;
     let mut written = Vec::new();
-    if run_dir.join(CSV_FILE).exists() {
+    if run_dir.join(STORAGE_CSV).exists() {
         written.extend(storage_figures(run_dir, &plots)?);
     }
     if run_dir.join(LEARNER_CSV).exists() {
@@ -97,11 +97,6 @@ pub fn draw_all(run_dir: &Path) -> Result<Vec<PathBuf>> {
     }
     Ok(written)
 }
-
-/// The learner's metrics file (written by the learner).
-pub const LEARNER_CSV: &str = "learner.csv";
-/// The evaluations of the run's checkpoints (written by `actor eval`).
-pub const EVAL_CSV: &str = "eval.csv";
 
 /// One series per column of `table`, against column `x`.
 pub fn column_series(table: &Table, x: &str, columns: &[(&str, &str)]) -> Result<Vec<Series>> {
@@ -228,7 +223,7 @@ pub fn eval_figures(run_dir: &Path, plots: &Path) -> Result<Vec<PathBuf>> {
 
 /// The storage diagnostics, one figure per measure, one line per target.
 pub fn storage_figures(run_dir: &Path, plots: &Path) -> Result<Vec<PathBuf>> {
-    let table = Table::read(&run_dir.join(CSV_FILE))?;
+    let table = Table::read(&run_dir.join(STORAGE_CSV))?;
     let mut written = Vec::new();
     for (column, title, y_label, range) in [
         (
@@ -278,6 +273,8 @@ pub fn storage_figures(run_dir: &Path, plots: &Path) -> Result<Vec<PathBuf>> {
 
 #[cfg(test)]
 mod tests {
+    use proto::run_files::STORAGE_CSV_HEADER;
+
     use super::*;
 
     /// A storage.csv of two reports for two targets gives five figures, and each figure's
@@ -288,7 +285,7 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("lsa-figures-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
-        let header = crate::daemon::CSV_HEADER;
+        let header = STORAGE_CSV_HEADER;
         let rows = [
             "1.0,0,10,0,Card,6,0.6,0.5,0.5,2.0,0.1,none",
             "1.0,0,10,1,Skull,4,0.4,0.5,0.5,2.0,0.0,none",
@@ -297,11 +294,11 @@ mod tests {
             "2.0,50,20,1,Sku", // cut short by a writer still running
         ];
         std::fs::write(
-            dir.join(CSV_FILE),
+            dir.join(STORAGE_CSV),
             format!("{header}\n{}\n", rows.join("\n")),
         )
         .unwrap();
-        let table = Table::read(&dir.join(CSV_FILE)).unwrap();
+        let table = Table::read(&dir.join(STORAGE_CSV)).unwrap();
         let series = grouped_series(&table, "name", "learner_updates", "success_rate").unwrap();
         assert_eq!(series.len(), 2);
         assert_eq!(series[1].name, "Skull");

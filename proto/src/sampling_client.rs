@@ -2,11 +2,11 @@
 
 use std::time::{Duration, Instant};
 
+use crate::sampling::{MAX_SUPCON_BATCH, SamplingRequest, SamplingResponse};
+use crate::{PROTOCOL_VERSION, ServiceNames, Versioned, run_config};
 use iceoryx2::port::client::Client;
 use iceoryx2::prelude::*;
 use iceoryx2::response::Response;
-use proto::sampling::{MAX_SUPCON_BATCH, SamplingRequest, SamplingResponse};
-use proto::{PROTOCOL_VERSION, ServiceNames, Versioned, run_config};
 
 /// A SupCon batch in shared memory, as the daemon wrote it.
 pub type Batch = Response<ipc::Service, SamplingResponse, ()>;
@@ -28,7 +28,7 @@ impl DaemonClient {
             .config(&config)
             .create::<ipc::Service>()
             .map_err(|e| format!("cannot create an iceoryx2 node for run {prefix}: {e:?}"))?;
-        let service = proto::sampling::open_service(&node, &names).map_err(|e| e.to_string())?;
+        let service = crate::sampling::open_service(&node, &names).map_err(|e| e.to_string())?;
         let client = service
             .client_builder()
             .create()

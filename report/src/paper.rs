@@ -305,11 +305,7 @@ mod tests {
                 assert!(block.map.parse::<proto::MapName>().is_ok(), "{}", block.map);
                 for r in block.rows {
                     if let Some(m) = r.method {
-                        assert!(
-                            storage_daemon::config::DaemonConfig::new(proto::MapName::Studio, m)
-                                .is_ok(),
-                            "{m}"
-                        );
+                        assert!(proto::methods::check_method(m).is_ok(), "{m}");
                     }
                 }
             }
