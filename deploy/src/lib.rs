@@ -193,6 +193,53 @@ fn live_nodes(prefix: &str) -> Result<usize> {
     Ok(alive)
 }
 
+/// The files of `prefix` in /dev/shm (iceoryx2's shared memory), with their owners' uids.
+fn shm_files(prefix: &str) -> Vec<(std::path::PathBuf, u32)> {
+    use std::os::unix::fs::MetadataExt;
+    let stem = format!("lsa_{prefix}_");
+    std::fs::read_dir("/dev/shm")
+        .map(|d| {
+            d.flatten()
+                .filter(|e| e.file_name().to_string_lossy().starts_with(&stem))
+                .filter_map(|e| Some((e.path(), e.metadata().ok()?.uid())))
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// Makes the prefix's shared memory this user's alone. iceoryx2 0.10 creates its node-counter
+/// segment (`…node.<version>.global_mgmt`) with mode 0666 on purpose (global access is
+/// hard-coded in `GlobalManagementSegment::open_or_create`, with no setting to turn it off); a
+/// local user who writes into it breaks every later start under the prefix. So the supervisor
+/// creates that segment itself, through a node it drops at once, and narrows it to 0600
+/// before any process of the run opens it. A segment of the prefix that belongs to another
+/// user (made in advance to catch the run) is refused.
+pub fn claim_shared_memory(prefix: &str) -> Result<()> {
+    use iceoryx2::prelude::*;
+    use std::os::unix::fs::PermissionsExt;
+    // SAFETY: geteuid has no preconditions.
+    let me = unsafe { libc::geteuid() };
+    if let Some((path, owner)) = shm_files(prefix).into_iter().find(|(_, uid)| *uid != me) {
+        bail!(
+            "{} belongs to user {owner}, not to this one: another user's file under the prefix \
+             {prefix}; choose another --prefix",
+            path.display()
+        );
+    }
+    let node = NodeBuilder::new()
+        .config(&proto::run_config(prefix)?)
+        .create::<ipc::Service>()
+        .map_err(|e| anyhow::anyhow!("cannot create an iceoryx2 node for {prefix}: {e:?}"))?;
+    drop(node);
+    for (path, _) in shm_files(prefix) {
+        if path.to_string_lossy().ends_with("global_mgmt") {
+            std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o600))
+                .with_context(|| format!("cannot make {} private", path.display()))?;
+        }
+    }
+    Ok(())
+}
+
 /// Everything a run needs checked before its first process starts: the binaries, the
 /// daemon's and the learner's own checks, the prefix. Returns nothing started.
 pub fn preflight(config: &RunConfig) -> Result<()> {

@@ -59,6 +59,9 @@ fn main() -> ExitCode {
     if let Err(e) = deploy::preflight(&config) {
         return fail(&format!("{e:#}"));
     }
+    // The run's files, directories and shared memory are this user's alone.
+    // SAFETY: umask has no preconditions; it only sets this process's file-mode mask.
+    unsafe { libc::umask(0o077) };
     if let Err(e) = std::fs::create_dir_all(&config.run_dir) {
         return fail(&format!("cannot create {}: {e}", config.run_dir.display()));
     }
@@ -70,6 +73,9 @@ fn main() -> ExitCode {
         Ok(s) => s,
         Err(e) => return fail(&format!("{e:#}")),
     };
+    if let Err(e) = deploy::claim_shared_memory(&config.prefix) {
+        return fail(&format!("{e:#}"));
+    }
     let manifest = deploy::manifest(&config, recorded.as_ref(), cores);
     if let Err(e) = manifest.write(&config.run_dir) {
         return fail(&e.to_string());

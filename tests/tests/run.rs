@@ -415,6 +415,8 @@ fn ctrl_c_leaves_the_run_unfinished_and_resume_continues_it() {
         "a prefix in use",
     );
 
+    private_to_this_user(&run.prefix, &run.dir);
+
     // SAFETY: kill(2) on the process group this test started.
     unsafe { libc::kill(-(run.process.pid() as i32), libc::SIGINT) };
     let status = run.process.wait_timeout(LONG).expect("the run stops");
@@ -448,6 +450,55 @@ fn ctrl_c_leaves_the_run_unfinished_and_resume_continues_it() {
     assert!(text.contains(&format!("({last} updates")), "{text}");
     assert!(run.updates() >= last + 60);
     assert!(run.dir.join("finished").exists());
+}
+
+/// The run's shared memory and files are its user's alone: no file of the prefix in /dev/shm
+/// and none of the run directory has a bit for group or others (iceoryx2 itself makes its
+/// node-counter segment 0666); where this test runs as root, a second user (`nobody`, through
+/// setpriv) cannot write into the segment every process of the run opens.
+fn private_to_this_user(prefix: &str, dir: &Path) {
+    use std::os::unix::fs::PermissionsExt;
+    let stem = format!("lsa_{prefix}_");
+    let shm: Vec<PathBuf> = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().starts_with(&stem))
+        .map(|e| e.path())
+        .collect();
+    let files = shm
+        .iter()
+        .cloned()
+        .chain(["run.json", "learner.csv", "storage.csv", "checkpoints", "."].map(|f| dir.join(f)));
+    for f in files {
+        let mode = std::fs::metadata(&f).unwrap().permissions().mode();
+        assert_eq!(mode & 0o077, 0, "{} has mode {mode:o}", f.display());
+    }
+    let counter = shm
+        .iter()
+        .find(|p| p.to_string_lossy().ends_with("global_mgmt"))
+        .expect("the node-counter segment");
+    // SAFETY: geteuid has no preconditions.
+    if unsafe { libc::geteuid() } != 0 {
+        println!("not root: the write as a second user is not tried");
+        return;
+    }
+    let as_nobody = Command::new("setpriv")
+        .args([
+            "--reuid=65534",
+            "--regid=65534",
+            "--clear-groups",
+            "sh",
+            "-c",
+        ])
+        .arg(format!("printf 'xxxxxxxx' >> '{}'", counter.display()))
+        .output()
+        .expect("run setpriv");
+    assert!(
+        !as_nobody.status.success(),
+        "a second user wrote into {}",
+        counter.display()
+    );
+    assert!(String::from_utf8_lossy(&as_nobody.stderr).contains("Permission denied"));
 }
 
 /// kill -9 of the launcher: every process of the run dies with it within seconds.
@@ -539,4 +590,35 @@ fn a_resumed_run_keeps_its_own_settings() {
             .unwrap();
     assert_eq!(learner["seed"], 2, "{learner}");
     assert!(run.updates() >= 120);
+}
+
+/// A file under the run's prefix in /dev/shm that another user made in advance (to catch the
+/// run's shared memory) is refused in one line, and nothing starts. Needs root to make it.
+#[test]
+fn another_users_file_under_the_prefix_is_refused() {
+    // SAFETY: geteuid has no preconditions.
+    if unsafe { libc::geteuid() } != 0 {
+        println!("skipped: making another user's file needs root");
+        return;
+    }
+    let scratch = Scratch::new("foreign-shm");
+    let prefix = unique_prefix("foreign-shm");
+    let planted = PathBuf::from(format!("/dev/shm/lsa_{prefix}_planted"));
+    std::fs::write(&planted, b"").unwrap();
+    let nobody = std::ffi::CString::new(planted.to_str().unwrap()).unwrap();
+    // SAFETY: chown(2) on a file this test just made, with a valid C string.
+    assert_eq!(unsafe { libc::chown(nobody.as_ptr(), 65534, 65534) }, 0);
+    let dir = scratch.path().join("run");
+    let bin = bin_dir();
+    let out = run_script(&[
+        "--bin-dir",
+        &bin,
+        "--run-dir",
+        dir.to_str().unwrap(),
+        "--prefix",
+        &prefix,
+    ]);
+    std::fs::remove_file(&planted).unwrap();
+    assert_one_line_error(&out, 2, "belongs to user 65534", "a planted file");
+    assert!(!dir.join("run.json").exists(), "the run started");
 }
