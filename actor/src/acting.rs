@@ -28,6 +28,7 @@ use proto::episode::EpisodeResult;
 use proto::goal::GoalState;
 use proto::querying::QueryingDistribution;
 use proto::rollout::{Outcome, Rollout};
+use proto::usage::Refusals;
 use proto::{
     Action, MAX_EPISODE_STEPS, MapName, NUM_ACTIONS, PROTOCOL_VERSION, STACK_BYTES, ServiceNames,
     Versioned, run_config,
@@ -51,6 +52,9 @@ pub struct ActOptions {
     pub envs: usize,
     /// Seed; env `k` of actor `a` plays from stream (seed, a·1000 + k).
     pub seed: u64,
+    /// The run's id: the weights and querying distributions of another run are refused, and
+    /// every message sent carries it.
+    pub run_id: u64,
 }
 
 /// One simulator and the episode it is playing.
@@ -217,6 +221,8 @@ pub fn run(options: ActOptions) -> Result<()> {
         policy.n_params()
     );
 
+    let mut refused_querying = Refusals::new("querying distribution");
+    let mut refused_weights = Refusals::new("weights message");
     loop {
         if ports.node.wait(Duration::ZERO).is_err() {
             break;
@@ -226,9 +232,13 @@ pub fn run(options: ActOptions) -> Result<()> {
             .receive()
             .map_err(|e| anyhow!("cannot read the querying distribution: {e:?}"))?
         {
-            match sample.check_version() {
+            match sample.check(options.run_id) {
                 Ok(()) => distribution = Some(*sample.payload()),
-                Err(e) => warn!("{e}"),
+                Err(e) => {
+                    if let Some(line) = refused_querying.protocol(&e) {
+                        warn!("{line}");
+                    }
+                }
             }
         }
         let Some(dist) = distribution else {
@@ -250,8 +260,10 @@ pub fn run(options: ActOptions) -> Result<()> {
                 .map_err(|e| anyhow!("cannot read the weights: {e:?}"))?
         {
             let header = sample.user_header();
-            if let Err(e) = header.check_version() {
-                warn!("{e}");
+            if let Err(e) = header.check(options.run_id) {
+                if let Some(line) = refused_weights.protocol(&e) {
+                    warn!("{line}");
+                }
             } else {
                 policy
                     .import_flat(sample.payload())
@@ -487,6 +499,7 @@ fn finish(
                     use std::ptr::{addr_of_mut, copy_nonoverlapping, write_bytes};
                     addr_of_mut!((*out).version).write(PROTOCOL_VERSION);
                     addr_of_mut!((*out).actor_id).write(options.actor_id);
+                    addr_of_mut!((*out).run_id).write(options.run_id);
                     addr_of_mut!((*out).episode_id).write(slot.episode_id);
                     addr_of_mut!((*out).behaviour_version).write(slot.behaviour_version);
                     addr_of_mut!((*out).instruction).write(instruction);
@@ -520,6 +533,7 @@ fn finish(
                     use std::ptr::{addr_of_mut, copy_nonoverlapping};
                     addr_of_mut!((*out).version).write(PROTOCOL_VERSION);
                     addr_of_mut!((*out).actor_id).write(options.actor_id);
+                    addr_of_mut!((*out).run_id).write(options.run_id);
                     addr_of_mut!((*out).episode_id).write(slot.episode_id);
                     addr_of_mut!((*out).label).write(slot.instruction);
                     addr_of_mut!((*out).reserved).write(0);
@@ -545,6 +559,7 @@ fn finish(
         .send_copy(EpisodeResult {
             version: PROTOCOL_VERSION,
             actor_id: options.actor_id,
+            run_id: options.run_id,
             episode_id: slot.episode_id,
             behaviour_version: slot.behaviour_version,
             instruction: slot.instruction,

@@ -157,6 +157,10 @@ pub struct ActArgs {
     /// Seed of the run.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// The run's id (16 hex digits, from the supervisor): weights and querying distributions
+    /// of another run on this prefix are refused.
+    #[arg(long, default_value = "0", value_parser = proto::usage::parse_run_id)]
+    pub run_id: u64,
 }
 
 /// `actor random`.
@@ -357,6 +361,7 @@ pub fn run(cli: Cli) -> Result<()> {
                 actor_id: args.actor_id,
                 envs: args.envs as usize,
                 seed: args.seed,
+                run_id: args.run_id,
             })?
         }
         Command::Bench(args) => {

@@ -137,6 +137,7 @@ pub fn child(role: &str, prefix: &str, socket: Option<&str>, rounds: usize) -> R
                     use std::ptr::addr_of_mut;
                     addr_of_mut!((*out).version).write(PROTOCOL_VERSION);
                     addr_of_mut!((*out).actor_id).write(0);
+                    addr_of_mut!((*out).run_id).write(0);
                     addr_of_mut!((*out).episode_id).write(episode);
                     addr_of_mut!((*out).behaviour_version).write(1);
                     addr_of_mut!((*out).instruction).write(0);

@@ -132,6 +132,9 @@ pub struct RunConfig {
     pub bin_dir: PathBuf,
     /// The learner binary.
     pub learner_bin: PathBuf,
+    /// The run's id: the manifest's on `--resume`, else a fresh one. Every message of the run
+    /// carries it.
+    pub run_id: String,
     /// What `--resume` changed against the run's last part, in words (for the log).
     pub changes: Vec<String>,
 }
@@ -218,13 +221,12 @@ fn may_change<T: PartialEq + std::fmt::Display + Clone>(
 impl RunConfig {
     /// The checked configuration of `flags`; `recorded` is the run's manifest on `--resume`.
     /// `cores` sizes the default actor count; `pid` names the default prefix; `now` the
-    /// default run directory.
+    /// default run directory; `fresh_id` is the run id of a run without one yet.
     pub fn resolve(
         flags: Flags,
         recorded: Option<&RunManifest>,
         cores: usize,
-        pid: u32,
-        now: &str,
+        (pid, now, fresh_id): (u32, &str, &str),
     ) -> Result<RunConfig, String> {
         if flags.resume != recorded.is_some() {
             return Err("a resumed run needs its manifest and a fresh run none".to_string());
@@ -377,6 +379,9 @@ impl RunConfig {
             eval_episodes,
             bin_dir: flags.bin_dir,
             learner_bin,
+            run_id: r
+                .and_then(|m| m.run_id.clone())
+                .unwrap_or_else(|| fresh_id.to_string()),
             changes,
         })
     }
@@ -426,6 +431,8 @@ impl RunConfig {
             self.run_dir.display().to_string(),
             "--prefix".to_string(),
             self.prefix.clone(),
+            "--run-id".to_string(),
+            self.run_id.clone(),
             "--map".to_string(),
             self.map.as_str().to_string(),
         ]
@@ -437,6 +444,8 @@ impl RunConfig {
             "run",
             "--prefix",
             &self.prefix,
+            "--run-id",
+            &self.run_id,
             "--map",
             self.map.as_str(),
             "--actor-id",
@@ -476,7 +485,12 @@ mod tests {
     }
 
     fn fresh(args: &[&str]) -> Result<RunConfig, String> {
-        RunConfig::resolve(flags(args), None, 2, 77, "20261215-060000")
+        RunConfig::resolve(
+            flags(args),
+            None,
+            2,
+            (77, "20261215-060000", "00000000000000ab"),
+        )
     }
 
     fn manifest_of(c: &RunConfig) -> RunManifest {
@@ -584,7 +598,7 @@ mod tests {
         let resume = |args: &[&str]| {
             let mut all = vec!["--resume", "--run-dir", "runs/a"];
             all.extend_from_slice(args);
-            RunConfig::resolve(flags(&all), Some(&m), 2, 78, "later")
+            RunConfig::resolve(flags(&all), Some(&m), 2, (78, "later", "fresh"))
         };
         let again = resume(&[]).unwrap();
         assert_eq!(
@@ -598,6 +612,7 @@ mod tests {
             (MapName::Studio, "gdan", 2, 1000, 3)
         );
         assert_eq!((again.capacity, again.prefix.as_str()), (2000, "r78"));
+        assert_eq!(again.run_id, "id", "a resumed run keeps its id");
         assert!(again.changes.is_empty());
 
         // The same values may be repeated; a new budget and scale are taken and said.
@@ -631,7 +646,7 @@ mod tests {
             "--checkpoint-every",
             "10000",
         ]);
-        let c = RunConfig::resolve(flags, Some(&m), 2, 1, "now").unwrap();
+        let c = RunConfig::resolve(flags, Some(&m), 2, (1, "now", "fresh")).unwrap();
         assert_eq!(
             (c.checkpoint_every, c.capacity, c.warmup),
             (10_000, 100_000, 1_000)
@@ -644,12 +659,14 @@ mod tests {
         let learner = c.learner_args(true).join(" ");
         assert_eq!(
             learner,
-            "run --run-dir d --prefix p --map studio-2n2h --method lsa --updates 400000 \
-             --checkpoint-every 5000 --seed 3 --max-grad-norm off --device cpu --resume"
+            "run --run-dir d --prefix p --run-id 00000000000000ab --map studio-2n2h --method lsa \
+             --updates 400000 --checkpoint-every 5000 --seed 3 --max-grad-norm off --device cpu \
+             --resume"
         );
         assert_eq!(
             c.actor_args(1).join(" "),
-            "run --prefix p --map studio-2n2h --actor-id 1 --envs 1 --seed 3"
+            "run --prefix p --run-id 00000000000000ab --map studio-2n2h --actor-id 1 --envs 1 \
+             --seed 3"
         );
         assert_eq!(
             c.eval_args(true).join(" "),

@@ -133,11 +133,7 @@ pub fn manifest(config: &RunConfig, before: Option<&RunManifest>, cores: usize) 
         updates: config.updates,
     });
     RunManifest {
-        run_id: Some(
-            before
-                .and_then(|m| m.run_id.clone())
-                .unwrap_or_else(new_run_id),
-        ),
+        run_id: Some(config.run_id.clone()),
         map: config.map.as_str().to_string(),
         method: config.method.clone(),
         seed: config.seed,

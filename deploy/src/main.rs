@@ -50,11 +50,15 @@ fn main() -> ExitCode {
     };
     let now = deploy::utc_now().replace(['-', ':'], "");
     let stamp = format!("{}-{}", &now[..8], &now[9..15]);
-    let config =
-        match RunConfig::resolve(flags, recorded.as_ref(), cores, std::process::id(), &stamp) {
-            Ok(c) => c,
-            Err(why) => return fail(&why),
-        };
+    let config = match RunConfig::resolve(
+        flags,
+        recorded.as_ref(),
+        cores,
+        (std::process::id(), &stamp, &deploy::new_run_id()),
+    ) {
+        Ok(c) => c,
+        Err(why) => return fail(&why),
+    };
     // Every check before the run directory is made: a bad value leaves nothing behind.
     if let Err(e) = deploy::preflight(&config) {
         return fail(&format!("{e:#}"));

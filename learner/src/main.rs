@@ -54,6 +54,10 @@ struct RunArgs {
     /// The run's iceoryx2 prefix (shared by all its processes).
     #[arg(long)]
     prefix: String,
+    /// The run's id (16 hex digits, from the supervisor): rollouts of another run on this
+    /// prefix are refused.
+    #[arg(long, default_value = "0", value_parser = proto::usage::parse_run_id)]
+    run_id: u64,
     /// The map.
     #[arg(long, default_value = "studio-2n2h")]
     map: String,
@@ -113,6 +117,7 @@ fn learner_options(args: RunArgs) -> Result<(LearnerOptions, bool), String> {
         LearnerOptions {
             run_dir: args.run_dir,
             prefix: args.prefix,
+            run_id: args.run_id,
             map,
             supcon: proto::methods::uses_supcon(&args.method),
             supcon_batch: args.supcon_batch as usize,

@@ -19,6 +19,7 @@ use iceoryx2::prelude::*;
 use proto::rollout::{Outcome, Rollout};
 use proto::run_files::{LEARNER_CSV, LEARNER_JSON, checkpoint_path, list_checkpoints};
 use proto::sampling_client::DaemonClient;
+use proto::usage::Refusals;
 use proto::weights::WeightsHeader;
 use proto::{
     MAX_EPISODE_STEPS, MapName, NUM_ACTIONS, PROTOCOL_VERSION, STACK_BYTES, ServiceNames,
@@ -40,6 +41,8 @@ pub struct LearnerOptions {
     pub run_dir: PathBuf,
     /// The run's iceoryx2 prefix.
     pub prefix: String,
+    /// The run's id: rollouts of another run are refused.
+    pub run_id: u64,
     /// The map.
     pub map: MapName,
     /// Train with SupCon (every method but plain A3C).
@@ -177,9 +180,8 @@ struct Copied {
     success: bool,
 }
 
-/// Checks a rollout and copies it out; the reason when it is refused.
+/// Copies a rollout of this build and run out; the reason when it is refused.
 fn copy_rollout(r: &Rollout, n_targets: usize, device: &Device) -> Result<Copied, String> {
-    r.check_version().map_err(|e| e.to_string())?;
     let steps = r.steps as usize;
     if !(1..=MAX_EPISODE_STEPS).contains(&steps) {
         return Err(format!(
@@ -310,7 +312,7 @@ pub fn run(options: LearnerOptions) -> Result<Stopped> {
         .create()
         .map_err(|e| anyhow!("cannot publish weights: {e:?}"))?;
     let mut daemon = if options.supcon {
-        Some(DaemonClient::open(&options.prefix).map_err(anyhow::Error::msg)?)
+        Some(DaemonClient::open(&options.prefix, options.run_id).map_err(anyhow::Error::msg)?)
     } else {
         None
     };
@@ -322,6 +324,7 @@ pub fn run(options: LearnerOptions) -> Result<Stopped> {
         *sample.user_header_mut() = WeightsHeader {
             version: PROTOCOL_VERSION,
             reserved: 0,
+            run_id: options.run_id,
             weights_version: counters.weights_version,
             learner_updates: counters.updates,
             n_params: flat.len() as u64,
@@ -352,7 +355,7 @@ pub fn run(options: LearnerOptions) -> Result<Stopped> {
 
     let mut pending: Vec<Copied> = Vec::new();
     let mut refused = 0u64;
-    let mut last_refusal: Option<Instant> = None;
+    let mut refusals = Refusals::new("rollout");
     let mut interval = Interval::default();
     let mut since = Instant::now();
     let mut last_connect = Instant::now();
@@ -380,13 +383,18 @@ pub fn run(options: LearnerOptions) -> Result<Stopped> {
                 draining = false;
                 continue;
             };
-            match copy_rollout(sample.payload(), n_targets, &device) {
+            // Another build, another run and a malformed rollout are each said on their own.
+            let copied = match sample.payload().check(options.run_id) {
+                Err(e) => Err(refusals.protocol(&e)),
+                Ok(()) => copy_rollout(sample.payload(), n_targets, &device)
+                    .map_err(|why| refusals.content(&why)),
+            };
+            match copied {
                 Ok(c) => pending.push(c),
-                Err(why) => {
+                Err(line) => {
                     refused += 1;
-                    if last_refusal.is_none_or(|t| t.elapsed() >= Duration::from_secs(10)) {
-                        warn!("refused a rollout: {why} ({refused} refused so far)");
-                        last_refusal = Some(Instant::now());
+                    if let Some(line) = line {
+                        warn!("{line} ({refused} refused so far)");
                     }
                 }
             }

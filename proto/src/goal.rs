@@ -18,6 +18,8 @@ pub struct GoalState {
     pub version: u32,
     /// The actor that reached the goal.
     pub actor_id: u32,
+    /// The run of the sender (its manifest's `run_id`; 0 for processes started by hand).
+    pub run_id: u64,
     /// The actor's episode counter.
     pub episode_id: u64,
     /// Instruction index: the label.

@@ -61,30 +61,30 @@ mod tests {
     /// writes another reads byte for byte. The sums are written out field by field.
     #[test]
     fn payload_sizes_and_alignment_are_what_the_fields_say() {
-        // version, actor_id, episode_id, behaviour_version, instruction, steps,
+        // version, actor_id, run_id, episode_id, behaviour_version, instruction, steps,
         // rewards, actions, outcome, reserved, observations
-        let rollout = 4 + 4 + 8 + 8 + 4 + 4 + 4 * 30 + 30 + 1 + 1 + 30 * 28_224;
+        let rollout = 4 + 4 + 8 + 8 + 8 + 4 + 4 + 4 * 30 + 30 + 1 + 1 + 30 * 28_224;
         assert_eq!(size_of::<Rollout>(), rollout);
         assert_eq!(align_of::<Rollout>(), 8);
-        // version, actor_id, episode_id, label, reserved, observation
-        assert_eq!(size_of::<GoalState>(), 4 + 4 + 8 + 4 + 4 + 28_224);
-        // version, actor_id, episode_id, behaviour_version, instruction, steps, outcome,
+        // version, actor_id, run_id, episode_id, label, reserved, observation
+        assert_eq!(size_of::<GoalState>(), 4 + 4 + 8 + 8 + 4 + 4 + 28_224);
+        // version, actor_id, run_id, episode_id, behaviour_version, instruction, steps, outcome,
         // reserved[3], episode_return
         assert_eq!(
             size_of::<EpisodeResult>(),
-            4 + 4 + 8 + 8 + 4 + 4 + 1 + 3 + 4
+            4 + 4 + 8 + 8 + 8 + 4 + 4 + 1 + 3 + 4
         );
-        // version, n_targets, goal_states, warmup, updates, revision, probabilities, flag, pad
+        // version, n_targets, run_id, goal_states, warmup, updates, revision, probabilities, flag, pad
         assert_eq!(
             size_of::<QueryingDistribution>(),
-            4 + 4 + 8 + 8 + 8 + 8 + 8 * 8 + 1 + 7
+            4 + 4 + 8 + 8 + 8 + 8 + 8 + 8 * 8 + 1 + 7
         );
-        assert_eq!(size_of::<SamplingRequest>(), 4 + 4 + 8 + 8);
+        assert_eq!(size_of::<SamplingRequest>(), 4 + 4 + 8 + 8 + 8);
         assert_eq!(
             size_of::<SamplingResponse>(),
-            4 + 4 + 8 + 4 + 4 + 4 * MAX_SUPCON_BATCH + MAX_SUPCON_BATCH * 28_224
+            4 + 4 + 8 + 8 + 4 + 4 + 4 * MAX_SUPCON_BATCH + MAX_SUPCON_BATCH * 28_224
         );
-        assert_eq!(size_of::<WeightsHeader>(), 4 + 4 + 8 + 8 + 8);
+        assert_eq!(size_of::<WeightsHeader>(), 4 + 4 + 8 + 8 + 8 + 8);
         for align in [
             align_of::<GoalState>(),
             align_of::<EpisodeResult>(),
@@ -102,6 +102,7 @@ mod tests {
         let mut result = EpisodeResult {
             version: PROTOCOL_VERSION,
             actor_id: 3,
+            run_id: 7,
             episode_id: 9,
             behaviour_version: 0,
             instruction: 1,
@@ -125,6 +126,24 @@ mod tests {
         assert!(
             text.contains("episode-result") && text.contains(&format!("{}", PROTOCOL_VERSION + 1)),
             "{text}"
+        );
+        // The version is checked first, then the run.
+        assert_eq!(result.check(7), Err(err));
+        result.version = PROTOCOL_VERSION;
+        assert_eq!(result.check(7), Ok(()));
+        let other = result.check(0x2a).unwrap_err();
+        assert_eq!(
+            other,
+            ProtoError::OtherRun {
+                channel: "episode-result",
+                expected: 0x2a,
+                found: 7
+            }
+        );
+        assert_eq!(
+            other.to_string(),
+            "a message on the episode-result channel from run 0000000000000007 arrived in run \
+             000000000000002a: another run uses this prefix"
         );
     }
 

@@ -18,6 +18,8 @@ pub struct QueryingDistribution {
     pub version: u32,
     /// Targets on the map; entries of `probabilities` beyond it are zero.
     pub n_targets: u32,
+    /// The run of the sender (its manifest's `run_id`; 0 for processes started by hand).
+    pub run_id: u64,
     /// Goal states in the storage now.
     pub goal_states: u64,
     /// Goal states the warm-up needs before learning starts.

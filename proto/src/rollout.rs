@@ -45,6 +45,8 @@ pub struct Rollout {
     pub version: u32,
     /// The actor that played the episode.
     pub actor_id: u32,
+    /// The run of the sender (its manifest's `run_id`; 0 for processes started by hand).
+    pub run_id: u64,
     /// The actor's episode counter.
     pub episode_id: u64,
     /// Version of the weights the actor acted with.

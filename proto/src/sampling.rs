@@ -24,6 +24,8 @@ pub struct SamplingRequest {
     pub version: u32,
     /// Stacks wanted, at most [`MAX_SUPCON_BATCH`].
     pub batch_size: u32,
+    /// The run of the sender (its manifest's `run_id`; 0 for processes started by hand).
+    pub run_id: u64,
     /// Chosen by the learner, echoed in the response.
     pub request_id: u64,
     /// Updates the learner has made so far.
@@ -41,6 +43,8 @@ pub struct SamplingResponse {
     pub version: u32,
     /// Stacks in this batch (0 while the storage is empty).
     pub count: u32,
+    /// The run of the sender (its manifest's `run_id`; 0 for processes started by hand).
+    pub run_id: u64,
     /// The request's id.
     pub request_id: u64,
     /// The target adaptive sampling focuses on, or -1 when none is.

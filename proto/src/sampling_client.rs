@@ -17,11 +17,13 @@ pub struct DaemonClient {
     client: Client<ipc::Service, SamplingRequest, (), SamplingResponse, ()>,
     _node: Node<ipc::Service>,
     next_id: u64,
+    run_id: u64,
 }
 
 impl DaemonClient {
-    /// Opens the sampling service of the run `prefix` (the daemon need not be up yet).
-    pub fn open(prefix: &str) -> Result<DaemonClient, String> {
+    /// Opens the sampling service of the run `prefix` with the id `run_id` (the daemon need not
+    /// be up yet).
+    pub fn open(prefix: &str, run_id: u64) -> Result<DaemonClient, String> {
         let config = run_config(prefix).map_err(|e| e.to_string())?;
         let names = ServiceNames::new(prefix).map_err(|e| e.to_string())?;
         let node = NodeBuilder::new()
@@ -37,6 +39,7 @@ impl DaemonClient {
             client,
             _node: node,
             next_id: 1,
+            run_id,
         })
     }
 
@@ -59,6 +62,7 @@ impl DaemonClient {
         let request = SamplingRequest {
             version: PROTOCOL_VERSION,
             batch_size: batch as u32,
+            run_id: self.run_id,
             request_id,
             learner_updates,
         };
@@ -78,7 +82,7 @@ impl DaemonClient {
                     .receive()
                     .map_err(|e| format!("cannot receive a SupCon batch: {e:?}"))?
                 {
-                    response.check_version().map_err(|e| e.to_string())?;
+                    response.check(self.run_id).map_err(|e| e.to_string())?;
                     if response.request_id != request_id {
                         return Err(format!(
                             "the daemon answered request {} to request {request_id}",

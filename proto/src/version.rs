@@ -1,7 +1,8 @@
 //! The protocol version every payload carries, and the check receivers make.
 
 /// Version of the payload layouts in this crate. Bump it whenever a payload changes.
-pub const PROTOCOL_VERSION: u32 = 1;
+/// 2: every payload carries the run id.
+pub const PROTOCOL_VERSION: u32 = 2;
 
 /// Errors of the inter-process contract.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -18,6 +19,19 @@ pub enum ProtoError {
         expected: u32,
         /// The version in the payload.
         found: u32,
+    },
+    /// A payload of another run arrived on this run's channel (two runs given one prefix).
+    #[error(
+        "a message on the {channel} channel from run {found:016x} arrived in run {expected:016x}: \
+         another run uses this prefix"
+    )]
+    OtherRun {
+        /// The channel the payload arrived on.
+        channel: &'static str,
+        /// This process's run.
+        expected: u64,
+        /// The run in the payload.
+        found: u64,
     },
     /// The run prefix cannot be used in iceoryx2 file and service names.
     #[error("invalid run prefix `{0}`: use 1 to 48 characters from A-Z, a-z, 0-9, '-' and '_'")]
@@ -42,6 +56,9 @@ pub trait Versioned {
     /// The version the sender wrote.
     fn version(&self) -> u32;
 
+    /// The run the sender belongs to.
+    fn run_id(&self) -> u64;
+
     /// `Ok` if the payload was written with this build's [`PROTOCOL_VERSION`].
     fn check_version(&self) -> Result<(), ProtoError> {
         let found = self.version();
@@ -55,15 +72,34 @@ pub trait Versioned {
             })
         }
     }
+
+    /// `Ok` if the payload was written with this build's [`PROTOCOL_VERSION`] by a process of
+    /// the run `run_id`.
+    fn check(&self, run_id: u64) -> Result<(), ProtoError> {
+        self.check_version()?;
+        let found = self.run_id();
+        if found == run_id {
+            Ok(())
+        } else {
+            Err(ProtoError::OtherRun {
+                channel: Self::CHANNEL,
+                expected: run_id,
+                found,
+            })
+        }
+    }
 }
 
-/// Implements [`Versioned`] for payloads whose first field is `version: u32`.
+/// Implements [`Versioned`] for payloads with the fields `version: u32` and `run_id: u64`.
 macro_rules! versioned {
     ($ty:ty, $channel:literal) => {
         impl $crate::version::Versioned for $ty {
             const CHANNEL: &'static str = $channel;
             fn version(&self) -> u32 {
                 self.version
+            }
+            fn run_id(&self) -> u64 {
+                self.run_id
             }
         }
     };

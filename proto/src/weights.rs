@@ -18,6 +18,8 @@ pub struct WeightsHeader {
     pub version: u32,
     /// Padding, zero.
     pub reserved: u32,
+    /// The run of the sender (its manifest's `run_id`; 0 for processes started by hand).
+    pub run_id: u64,
     /// Version of these weights (increases with every optimizer step).
     pub weights_version: u64,
     /// Learner updates (episodes) behind these weights.

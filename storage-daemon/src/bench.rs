@@ -135,6 +135,8 @@ fn measure(args: &BenchArgs, prefix: &str, dir: &std::path::Path) -> Result<()> 
         let sample = sample.write_payload(GoalState {
             version: PROTOCOL_VERSION,
             actor_id: 0,
+            // The daemon under test runs outside a supervised run: run id 0.
+            run_id: 0,
             episode_id: i as u64,
             label: (i % 4) as u32,
             reserved: 0,
@@ -148,7 +150,7 @@ fn measure(args: &BenchArgs, prefix: &str, dir: &std::path::Path) -> Result<()> 
     let ingest = started.elapsed().as_secs_f64();
 
     // Round trips with the storage full.
-    let mut client = DaemonClient::open(prefix).map_err(anyhow::Error::msg)?;
+    let mut client = DaemonClient::open(prefix, 0).map_err(anyhow::Error::msg)?;
     let mut times = Vec::with_capacity(args.requests);
     for i in 0..args.requests {
         let t = Instant::now();

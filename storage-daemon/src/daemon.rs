@@ -20,6 +20,7 @@ use proto::querying::QueryingDistribution;
 use proto::rollout::Outcome;
 use proto::run_files::{DAEMON_JSON, STORAGE_CSV, STORAGE_CSV_HEADER};
 use proto::sampling::MAX_SUPCON_BATCH;
+use proto::usage::Refusals;
 use proto::{MAX_TARGETS, PROTOCOL_VERSION, STACK_BYTES, ServiceNames, Versioned, run_config};
 use tracing::{info, warn};
 
@@ -41,41 +42,20 @@ pub struct Options {
     pub prefix: String,
     /// The checked configuration.
     pub config: DaemonConfig,
+    /// The run's id: messages of another run are refused.
+    pub run_id: u64,
 }
 
-/// Logs the first refusal of a kind at once, then at most one line per 10 s with the count.
-struct Throttled {
-    what: &'static str,
-    last: Option<Instant>,
-    suppressed: u64,
+/// Logs a line when one is due.
+fn say(line: Option<String>) {
+    if let Some(line) = line {
+        warn!("{line}");
+    }
 }
 
-impl Throttled {
-    fn new(what: &'static str) -> Throttled {
-        Throttled {
-            what,
-            last: None,
-            suppressed: 0,
-        }
-    }
-
-    fn warn(&mut self, why: &str) {
-        let due = self
-            .last
-            .is_none_or(|t| t.elapsed() >= Duration::from_secs(10));
-        if due {
-            let more = if self.suppressed > 0 {
-                format!(" ({} more since the last warning)", self.suppressed)
-            } else {
-                String::new()
-            };
-            warn!("refused a {}: {why}{more}", self.what);
-            self.last = Some(Instant::now());
-            self.suppressed = 0;
-        } else {
-            self.suppressed += 1;
-        }
-    }
+/// Logs a refusal for content when a line is due.
+fn say_content(refusals: &mut Refusals, why: &str) {
+    say(refusals.content(why));
 }
 
 /// Restores the state from the run directory's snapshot, or starts empty when there is none.
@@ -102,6 +82,7 @@ pub fn run(options: Options) -> Result<()> {
         run_dir,
         prefix,
         config,
+        run_id,
     } = options;
     std::fs::create_dir_all(&run_dir)
         .with_context(|| format!("cannot create the run directory {}", run_dir.display()))?;
@@ -147,9 +128,9 @@ pub fn run(options: Options) -> Result<()> {
         run_dir.display()
     );
 
-    let mut refused_goals = Throttled::new("goal state");
-    let mut refused_results = Throttled::new("episode result");
-    let mut refused_requests = Throttled::new("sampling request");
+    let mut refused_goals = Refusals::new("goal state");
+    let mut refused_results = Refusals::new("episode result");
+    let mut refused_requests = Refusals::new("sampling request");
     let mut revision = 0u64;
     let mut last_publish: Option<Instant> = None;
     let mut last_report = Instant::now();
@@ -170,15 +151,18 @@ pub fn run(options: Options) -> Result<()> {
             .map_err(|e| anyhow::anyhow!("cannot receive a sampling request: {e:?}"))?
         {
             let ask = *request.payload();
-            if let Err(e) = ask.check_version() {
-                refused_requests.warn(&e.to_string());
+            if let Err(e) = ask.check(run_id) {
+                say(refused_requests.protocol(&e));
                 continue;
             }
             if ask.batch_size as usize > MAX_SUPCON_BATCH {
-                refused_requests.warn(&format!(
-                    "a batch of {} stacks (at most {MAX_SUPCON_BATCH})",
-                    ask.batch_size
-                ));
+                say_content(
+                    &mut refused_requests,
+                    &format!(
+                        "a batch of {} stacks (at most {MAX_SUPCON_BATCH})",
+                        ask.batch_size
+                    ),
+                );
                 continue;
             }
             state.observe_updates(ask.learner_updates);
@@ -196,6 +180,7 @@ pub fn run(options: Options) -> Result<()> {
                 use std::ptr::{addr_of_mut, copy_nonoverlapping, write_bytes};
                 addr_of_mut!((*out).version).write(PROTOCOL_VERSION);
                 addr_of_mut!((*out).count).write(slots.len() as u32);
+                addr_of_mut!((*out).run_id).write(run_id);
                 addr_of_mut!((*out).request_id).write(ask.request_id);
                 addr_of_mut!((*out).focused_target).write(focus);
                 addr_of_mut!((*out).reserved).write(0);
@@ -229,8 +214,8 @@ pub fn run(options: Options) -> Result<()> {
                 break;
             };
             let goal: &GoalState = sample.payload();
-            if let Err(e) = goal.check_version() {
-                refused_goals.warn(&e.to_string());
+            if let Err(e) = goal.check(run_id) {
+                say(refused_goals.protocol(&e));
                 continue;
             }
             let entry = Entry {
@@ -241,7 +226,7 @@ pub fn run(options: Options) -> Result<()> {
             };
             match state.add_goal(entry, &goal.observation) {
                 Ok(()) => changed = true,
-                Err(why) => refused_goals.warn(&why),
+                Err(why) => say_content(&mut refused_goals, &why),
             }
         }
         for _ in 0..INGEST_PER_PASS {
@@ -252,14 +237,14 @@ pub fn run(options: Options) -> Result<()> {
                 break;
             };
             let result = *sample.payload();
-            if let Err(e) = result.check_version() {
-                refused_results.warn(&e.to_string());
+            if let Err(e) = result.check(run_id) {
+                say(refused_results.protocol(&e));
                 continue;
             }
             let success = Outcome::from_code(result.outcome) == Some(Outcome::Success);
             match state.record_episode(result.instruction, success, result.behaviour_version) {
                 Ok(()) => changed = true,
-                Err(why) => refused_results.warn(&why),
+                Err(why) => say_content(&mut refused_results, &why),
             }
         }
 
@@ -273,7 +258,7 @@ pub fn run(options: Options) -> Result<()> {
         if last_publish.is_none_or(|t| t.elapsed() >= PUBLISH_EVERY) {
             revision += 1;
             querying
-                .send_copy(distribution(&state, revision))
+                .send_copy(distribution(&state, revision, run_id))
                 .map_err(|e| anyhow::anyhow!("cannot publish the querying distribution: {e:?}"))?;
             last_publish = Some(Instant::now());
         }
@@ -412,7 +397,7 @@ fn write_snapshot(state: &State, run_dir: &Path, kind: &str) -> Result<()> {
 }
 
 /// The querying distribution as published.
-fn distribution(state: &State, revision: u64) -> QueryingDistribution {
+fn distribution(state: &State, revision: u64, run_id: u64) -> QueryingDistribution {
     let mut probabilities = [0.0; MAX_TARGETS];
     for (p, a) in probabilities.iter_mut().zip(state.querying()) {
         *p = a;
@@ -420,6 +405,7 @@ fn distribution(state: &State, revision: u64) -> QueryingDistribution {
     QueryingDistribution {
         version: PROTOCOL_VERSION,
         n_targets: state.config().targets() as u32,
+        run_id,
         goal_states: state.storage().len() as u64,
         warmup_goal_states: state.config().warmup as u64,
         learner_updates: state.learner_updates(),

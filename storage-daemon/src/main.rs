@@ -88,6 +88,10 @@ struct RunArgs {
     /// Seed of the sampler.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// The run's id (16 hex digits, from the supervisor): messages of another run on this
+    /// prefix are refused.
+    #[arg(long, default_value = "0", value_parser = proto::usage::parse_run_id)]
+    run_id: u64,
     /// Check the configuration (and the snapshot, if any) and exit.
     #[arg(long)]
     check: bool,
@@ -178,5 +182,6 @@ fn run(args: RunArgs, config: DaemonConfig) -> Result<()> {
         run_dir: args.run_dir,
         prefix: args.prefix,
         config,
+        run_id: args.run_id,
     })
 }

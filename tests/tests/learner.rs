@@ -48,6 +48,11 @@ impl Actor {
     /// A 5-step episode of instruction `episode % 4` that ends in success, its stacks filled
     /// with a pattern of `episode`.
     fn send(&self, version: u32, episode: u64) {
+        self.send_of(0, version, episode);
+    }
+
+    /// As [`Actor::send`], from a process of the run `run_id` (the learner here runs as 0).
+    fn send_of(&self, run_id: u64, version: u32, episode: u64) {
         let mut sample = self.rollouts.loan_uninit().unwrap();
         let out = sample.payload_mut().as_mut_ptr();
         // SAFETY: every field of the loaned rollout is written before `assume_init`.
@@ -55,6 +60,7 @@ impl Actor {
             use std::ptr::addr_of_mut;
             addr_of_mut!((*out).version).write(version);
             addr_of_mut!((*out).actor_id).write(0);
+            addr_of_mut!((*out).run_id).write(run_id);
             addr_of_mut!((*out).episode_id).write(episode);
             addr_of_mut!((*out).behaviour_version).write(1);
             addr_of_mut!((*out).instruction).write((episode % 4) as u32);
@@ -136,6 +142,14 @@ fn the_learner_trains_on_rollouts_publishes_what_it_holds_and_resumes() {
         learner
             .log()
             .contains("protocol version mismatch")
+            .then_some(())
+    });
+    // So is one of another run given the same prefix.
+    actor.send_of(0xbad, PROTOCOL_VERSION, 98);
+    wait_for("the other run's refusal in the log", LONG, || {
+        learner
+            .log()
+            .contains("from run 0000000000000bad arrived in run 0000000000000000")
             .then_some(())
     });
     for episode in 0..6 {

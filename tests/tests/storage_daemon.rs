@@ -58,11 +58,16 @@ impl Actor {
     }
 
     fn send_goal(&self, version: u32, label: u32, episode: u64) {
+        self.send_goal_of(RUN, version, label, episode);
+    }
+
+    fn send_goal_of(&self, run_id: u64, version: u32, label: u32, episode: u64) {
         let sample = self.goals.loan_uninit().unwrap();
         sample
             .write_payload(GoalState {
                 version,
                 actor_id: 7,
+                run_id,
                 episode_id: episode,
                 label,
                 reserved: 0,
@@ -77,6 +82,7 @@ impl Actor {
             .send_copy(EpisodeResult {
                 version: PROTOCOL_VERSION,
                 actor_id: 7,
+                run_id: RUN,
                 episode_id: 0,
                 behaviour_version: 1,
                 instruction,
@@ -123,6 +129,10 @@ fn label_counts(batch: &proto::sampling_client::Batch) -> [usize; 4] {
     counts
 }
 
+/// The run id these tests give the daemon (and write into what the fake actor sends).
+const RUN: u64 = 0x5eed_0000_0000_00aa;
+const RUN_HEX: &str = "5eed0000000000aa";
+
 fn daemon_args<'a>(dir: &'a str, prefix: &'a str) -> Vec<&'a str> {
     vec![
         "run",
@@ -130,6 +140,8 @@ fn daemon_args<'a>(dir: &'a str, prefix: &'a str) -> Vec<&'a str> {
         dir,
         "--prefix",
         prefix,
+        "--run-id",
+        RUN_HEX,
         "--map",
         "studio-2n2h",
         "--method",
@@ -179,7 +191,7 @@ fn the_daemon_serves_its_rules_over_iceoryx2_and_comes_back_after_kill_9() {
     assert!((d.probabilities[2] - 0.5).abs() < 1e-6, "{d:?}");
 
     // No focus yet (all rates zero): uniform over the stored targets, 40 / 40.
-    let mut learner = DaemonClient::open(&prefix).unwrap();
+    let mut learner = DaemonClient::open(&prefix, RUN).unwrap();
     let batch = learner.request(80, 10, LONG).unwrap().expect("a batch");
     assert_eq!((batch.count, batch.focused_target), (80, -1));
     assert_eq!(label_counts(&batch), [40, 40, 0, 0]);
@@ -222,6 +234,26 @@ fn the_daemon_serves_its_rules_over_iceoryx2_and_comes_back_after_kill_9() {
             .then_some(())
     });
     assert_eq!(actor.distribution(|_| true).goal_states, 40);
+    // So are those of another run on the same prefix, with one line for many.
+    for episode in 0..5 {
+        actor.send_goal_of(RUN + 1, PROTOCOL_VERSION, 0, episode);
+    }
+    wait_for("the other run's refusal in the log", LONG, || {
+        daemon
+            .log()
+            .contains("another run uses this prefix")
+            .then_some(())
+    });
+    assert_eq!(actor.distribution(|_| true).goal_states, 40);
+    assert!(
+        actor.distribution(|_| true).run_id == RUN,
+        "the daemon says its run"
+    );
+    assert_eq!(
+        daemon.log().matches("another run uses this prefix").count(),
+        1,
+        "refusals are rate-limited"
+    );
 
     // Once a snapshot holds the focus decision, kill -9 and restart.
     wait_for("a snapshot with update 50", LONG, || {
