@@ -19,7 +19,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use anyhow::{Context, Result, bail};
 use proto::manifest::{FINISHED_FILE, RunManifest, RunPart, this_machine};
-use proto::run_files::{EXIT_INTERRUPTED, list_checkpoints};
+use proto::run_files::{EXIT_DISK_FULL, EXIT_INTERRUPTED, list_checkpoints};
 
 use crate::children::{Child, describe};
 use crate::config::RunConfig;
@@ -35,6 +35,8 @@ pub enum Ending {
     Interrupted,
     /// A process kept dying.
     Failed,
+    /// A process could not write a file because the disk is full (not restarted).
+    DiskFull,
 }
 
 impl Ending {
@@ -43,7 +45,7 @@ impl Ending {
         match self {
             Ending::Budget | Ending::WallClock => 0,
             Ending::Interrupted => EXIT_INTERRUPTED,
-            Ending::Failed => 1,
+            Ending::Failed | Ending::DiskFull => 1,
         }
     }
 }
@@ -354,6 +356,18 @@ impl Run<'_> {
                 say(&format!("stopping: wall-clock budget of {text} reached"));
                 return Ok(Ending::WallClock);
             }
+            for child in self.children() {
+                if let Some(status) = child.exited()
+                    && status.code() == Some(i32::from(EXIT_DISK_FULL))
+                {
+                    say(&format!(
+                        "stopping: the {} found the disk full (its last line names the file); \
+                         a full disk is not restarted: free space, then --resume",
+                        child.tag()
+                    ));
+                    return Ok(Ending::DiskFull);
+                }
+            }
             if let Some(status) = self.learner.exited() {
                 match status.code() {
                     Some(0) => {
@@ -423,6 +437,11 @@ impl Run<'_> {
         }
     }
 
+    /// The processes that write the run's files.
+    fn children(&mut self) -> [&mut Child; 3] {
+        [&mut self.learner, &mut self.daemon, &mut self.evaluator]
+    }
+
     /// Stops every process, actors first (no more rollouts), then the learner (its last
     /// checkpoint), the daemon (its last snapshot) and the evaluator.
     fn stop(mut self) {
@@ -485,7 +504,9 @@ pub fn run(config: &RunConfig, stop: &AtomicBool, cores: usize) -> Result<Ending
     }
     // A second Ctrl-C from here on skips the evaluation still to do.
     stop.store(false, Ordering::Relaxed);
-    if !list_checkpoints(&config.run_dir)?.is_empty() {
+    if ending == Ending::DiskFull {
+        say("no evaluation and no figures: the disk is full");
+    } else if !list_checkpoints(&config.run_dir)?.is_empty() {
         say("evaluating the checkpoints not yet in eval.csv, the last one included");
         let mut eval = Child::start(
             "eval",
@@ -499,7 +520,9 @@ pub fn run(config: &RunConfig, stop: &AtomicBool, cores: usize) -> Result<Ending
             _ => say("the evaluation failed"),
         }
     }
-    if let Err(e) = report::figures::draw_all(&config.run_dir) {
+    if ending != Ending::DiskFull
+        && let Err(e) = report::figures::draw_all(&config.run_dir)
+    {
         say(&format!("drawing the figures failed: {e:#}"));
     }
     if let Err(e) = proto::services::remove_stale_files(&config.prefix) {

@@ -104,10 +104,15 @@ fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     let mut tmp_name = path.as_os_str().to_owned();
     tmp_name.push(".tmp");
     let tmp = PathBuf::from(tmp_name);
-    let mut file = File::create(&tmp)?;
-    file.write_all(bytes)?;
-    file.sync_all()?;
-    drop(file);
+    let written = File::create(&tmp).and_then(|mut file| {
+        file.write_all(bytes)?;
+        file.sync_all()
+    });
+    if let Err(e) = written {
+        // A full disk leaves no half-written checkpoint holding the space.
+        let _ = std::fs::remove_file(&tmp);
+        return Err(e);
+    }
     std::fs::rename(&tmp, path)?;
     let dir = match path.parent() {
         Some(d) if !d.as_os_str().is_empty() => d,
@@ -242,8 +247,14 @@ mod tests {
         assert_eq!(resumed.optimizer, original.optimizer);
     }
 
+    /// As a process prints it: the error and its causes.
     fn one_line(err: &CheckpointError, path: &Path, needle: &str) {
-        let text = err.to_string();
+        let mut text = err.to_string();
+        let mut cause = std::error::Error::source(err);
+        while let Some(c) = cause {
+            text = format!("{text}: {c}");
+            cause = c.source();
+        }
         assert!(!text.contains('\n'), "{text}");
         assert!(text.contains(&path.display().to_string()), "{text}");
         assert!(text.contains(needle), "{text}");

@@ -159,7 +159,11 @@ fn run(args: RunArgs) -> ExitCode {
         Ok(Stopped::Signal) => ExitCode::from(proto::run_files::EXIT_INTERRUPTED),
         Err(e) => {
             eprintln!("learner: {e:#}");
-            ExitCode::FAILURE
+            if proto::run_files::is_disk_full(e.as_ref()) {
+                ExitCode::from(proto::run_files::EXIT_DISK_FULL)
+            } else {
+                ExitCode::FAILURE
+            }
         }
     }
 }

@@ -7,8 +7,7 @@
 //! are counted in episodes (SPEC §4). Checkpoints are written every `checkpoint_every`
 //! updates, at the budget and on SIGINT/SIGTERM; `learner.csv` gets a row every 5 s.
 
-use std::fs::{File, OpenOptions};
-use std::io::{BufWriter, Write};
+use std::fs::File;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
@@ -17,7 +16,7 @@ use candle_core::{Device, Tensor};
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use proto::rollout::{Outcome, Rollout};
-use proto::run_files::{LEARNER_CSV, LEARNER_JSON, checkpoint_path, list_checkpoints};
+use proto::run_files::{CsvFile, LEARNER_CSV, LEARNER_JSON, checkpoint_path, list_checkpoints};
 use proto::sampling_client::DaemonClient;
 use proto::usage::Refusals;
 use proto::weights::WeightsHeader;
@@ -252,7 +251,7 @@ fn write_checkpoint(
     Ok(())
 }
 
-fn open_csv(path: &Path, resume: bool) -> Result<BufWriter<File>> {
+fn open_csv(path: &Path, resume: bool) -> Result<CsvFile> {
     let fresh = !resume || !path.exists();
     if !fresh
         && proto::run_files::upgrade_csv_columns(path, CSV_HEADER)
@@ -260,18 +259,10 @@ fn open_csv(path: &Path, resume: bool) -> Result<BufWriter<File>> {
     {
         info!("{}: added the columns of this version", path.display());
     }
-    let file = if fresh {
-        File::create(path)
-    } else {
-        OpenOptions::new().append(true).open(path)
-    }
-    .with_context(|| format!("cannot open {}", path.display()))?;
-    let mut csv = BufWriter::new(file);
     if fresh {
-        writeln!(csv, "{CSV_HEADER}")?;
-        csv.flush()?;
+        File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
     }
-    Ok(csv)
+    Ok(CsvFile::open(path, CSV_HEADER)?)
 }
 
 /// How a learner run ended; both after a final checkpoint.
@@ -527,7 +518,7 @@ pub fn run(options: LearnerOptions) -> Result<Stopped> {
     Ok(stopped)
 }
 
-fn report(csv: &mut BufWriter<File>, c: &Counters, i: &Interval, seconds: f64) -> Result<()> {
+fn report(csv: &mut CsvFile, c: &Counters, i: &Interval, seconds: f64) -> Result<()> {
     let steps = i.supcon_steps.max(1) as f64;
     let n = i.updates.max(1) as f64;
     let supcon = if i.supcon > 0 {
@@ -539,9 +530,8 @@ fn report(csv: &mut BufWriter<File>, c: &Counters, i: &Interval, seconds: f64) -
         .duration_since(UNIX_EPOCH)
         .unwrap_or_default()
         .as_secs_f64();
-    writeln!(
-        csv,
-        "{now:.3},{},{},{},{:.3},{:.1},{:.5},{:.5},{:.5},{:.5},{:.5},{supcon},{:.4},{:.2},{},{:.4},{:.3},{:.2}",
+    let row = format!(
+        "{now:.3},{},{},{},{:.3},{:.1},{:.5},{:.5},{:.5},{:.5},{:.5},{supcon},{:.4},{:.2},{},{:.4},{:.3},{:.2}\n",
         c.updates,
         c.episodes,
         c.weights_version,
@@ -558,8 +548,8 @@ fn report(csv: &mut BufWriter<File>, c: &Counters, i: &Interval, seconds: f64) -
         i.successes as f64 / n,
         i.supcon as f64 / steps,
         1e3 * i.update_s / steps,
-    )?;
-    csv.flush()?;
+    );
+    csv.append(&row)?;
     info!(
         "{} updates · {:.1} updates/s · {:.0} env steps/s · loss {:.3} (supcon {}) · entropy \
          {:.3} nats/step · grad norm {:.2} · policy lag {:.1} (max {}) · training success \

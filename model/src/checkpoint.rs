@@ -45,7 +45,8 @@ pub struct Counters {
 #[derive(Debug, thiserror::Error)]
 pub enum CheckpointError {
     /// The file could not be read or written.
-    #[error("checkpoint {}: {source}", path.display())]
+    // The cause is the error's source, so `{:#}` (every line a process prints) says it once.
+    #[error("checkpoint {}", path.display())]
     Io {
         /// The checkpoint file.
         path: PathBuf,

@@ -29,6 +29,83 @@ pub const SNAPSHOT_FILE: &str = "storage.snapshot";
 /// The folder of the run's figures.
 pub const PLOTS_DIR: &str = "plots";
 
+/// The exit status of a process that stopped because the disk is full: not a transient fault,
+/// so the supervisor stops the run instead of restarting the process (its last line names the
+/// file it could not write).
+pub const EXIT_DISK_FULL: u8 = 74;
+
+/// Whether `error` (or what caused it) is a full disk.
+pub fn is_disk_full(error: &(dyn std::error::Error + 'static)) -> bool {
+    let mut cause = Some(error);
+    while let Some(e) = cause {
+        if e.downcast_ref::<std::io::Error>()
+            .is_some_and(|io| io.kind() == std::io::ErrorKind::StorageFull)
+        {
+            return true;
+        }
+        cause = e.source();
+    }
+    false
+}
+
+/// A CSV file of a run that rows are appended to whole or not at all: each append is one write
+/// of complete lines, and a write that fails part way (a full disk) is cut back off the file.
+#[derive(Debug)]
+pub struct CsvFile {
+    file: std::fs::File,
+    path: PathBuf,
+}
+
+impl CsvFile {
+    /// Opens `path` for appending (creating it), writing `header` first if it is new or empty.
+    pub fn open(path: &Path, header: &str) -> std::io::Result<CsvFile> {
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)
+            .map_err(|e| named("open", path, e))?;
+        let mut csv = CsvFile {
+            file,
+            path: path.to_path_buf(),
+        };
+        if csv
+            .file
+            .metadata()
+            .map_err(|e| named("read", path, e))?
+            .len()
+            == 0
+        {
+            csv.append(&format!("{header}\n"))?;
+        }
+        Ok(csv)
+    }
+
+    /// Appends `rows` (complete lines, each ending in a newline), all of them or none.
+    pub fn append(&mut self, rows: &str) -> std::io::Result<()> {
+        use std::io::Write;
+        debug_assert!(rows.ends_with('\n'), "whole lines only");
+        let before = self
+            .file
+            .metadata()
+            .map_err(|e| named("read", &self.path, e))?
+            .len();
+        if let Err(e) = self.file.write_all(rows.as_bytes()) {
+            // What reached the file of these rows is cut off again.
+            let _ = self.file.set_len(before);
+            return Err(named("write", &self.path, e));
+        }
+        Ok(())
+    }
+}
+
+/// `error` with what was done to which file, keeping its kind.
+fn named(what: &str, path: &Path, error: std::io::Error) -> std::io::Error {
+    std::io::Error::new(
+        error.kind(),
+        format!("cannot {what} {}: {error}", path.display()),
+    )
+}
+
 /// The folder of the checkpoints.
 pub fn checkpoints_dir(run_dir: &Path) -> PathBuf {
     run_dir.join("checkpoints")
@@ -71,6 +148,63 @@ pub fn latest_checkpoint(run_dir: &Path) -> std::io::Result<Option<(u64, PathBuf
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_full_disk_is_told_from_other_errors_through_its_causes() {
+        let full = std::io::Error::from(std::io::ErrorKind::StorageFull);
+        assert!(is_disk_full(&full));
+        #[derive(Debug)]
+        struct Wrapped(std::io::Error);
+        impl std::fmt::Display for Wrapped {
+            fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str("checkpoint")
+            }
+        }
+        impl std::error::Error for Wrapped {
+            fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+                Some(&self.0)
+            }
+        }
+        assert!(is_disk_full(&Wrapped(full)));
+        assert!(!is_disk_full(&std::io::Error::from(
+            std::io::ErrorKind::PermissionDenied
+        )));
+    }
+
+    /// On /dev/full every write fails with ENOSPC: the append is refused naming the file,
+    /// as a full disk's is.
+    #[test]
+    fn an_append_that_fails_names_the_file_and_says_the_disk_is_full() {
+        let mut csv = CsvFile {
+            file: std::fs::OpenOptions::new()
+                .write(true)
+                .open("/dev/full")
+                .unwrap(),
+            path: PathBuf::from("/dev/full"),
+        };
+        let e = csv.append("1,2\n").unwrap_err();
+        assert_eq!(e.kind(), std::io::ErrorKind::StorageFull);
+        assert!(e.to_string().starts_with("cannot write /dev/full: "), "{e}");
+    }
+
+    #[test]
+    fn rows_are_appended_after_one_header() {
+        let dir = std::env::temp_dir().join(format!("lsa-csvfile-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("x.csv");
+        let mut csv = CsvFile::open(&path, "a,b").unwrap();
+        csv.append("1,2\n3,4\n").unwrap();
+        drop(csv);
+        CsvFile::open(&path, "a,b")
+            .unwrap()
+            .append("5,6\n")
+            .unwrap();
+        assert_eq!(
+            std::fs::read_to_string(&path).unwrap(),
+            "a,b\n1,2\n3,4\n5,6\n"
+        );
+        std::fs::remove_dir_all(dir).unwrap();
+    }
 
     #[test]
     fn names_carry_the_update_count_and_sort_by_it() {

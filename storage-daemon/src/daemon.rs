@@ -8,8 +8,6 @@
 //! the final snapshot is written in place before exit. The run's figures are not the daemon's:
 //! the supervisor draws them (crate `report`).
 
-use std::fs::{File, OpenOptions};
-use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
@@ -18,7 +16,7 @@ use iceoryx2::prelude::*;
 use proto::goal::GoalState;
 use proto::querying::QueryingDistribution;
 use proto::rollout::Outcome;
-use proto::run_files::{DAEMON_JSON, STORAGE_CSV, STORAGE_CSV_HEADER};
+use proto::run_files::{CsvFile, DAEMON_JSON, STORAGE_CSV, STORAGE_CSV_HEADER};
 use proto::sampling::MAX_SUPCON_BATCH;
 use proto::usage::Refusals;
 use proto::{MAX_TARGETS, PROTOCOL_VERSION, STACK_BYTES, ServiceNames, Versioned, run_config};
@@ -416,7 +414,7 @@ fn distribution(state: &State, revision: u64, run_id: u64) -> QueryingDistributi
     }
 }
 
-fn open_csv(path: &Path) -> Result<BufWriter<File>> {
+fn open_csv(path: &Path) -> Result<CsvFile> {
     let fresh = !path.exists() || std::fs::metadata(path)?.len() == 0;
     if !fresh {
         let text = std::fs::read_to_string(path)?;
@@ -428,19 +426,10 @@ fn open_csv(path: &Path) -> Result<BufWriter<File>> {
             );
         }
     }
-    let file = OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(path)
-        .with_context(|| format!("cannot open {}", path.display()))?;
-    let mut csv = BufWriter::new(file);
-    if fresh {
-        writeln!(csv, "{STORAGE_CSV_HEADER}")?;
-    }
-    Ok(csv)
+    Ok(CsvFile::open(path, STORAGE_CSV_HEADER)?)
 }
 
-fn report(state: &State, csv: &mut BufWriter<File>, batches_per_second: f64) -> Result<()> {
+fn report(state: &State, csv: &mut CsvFile, batches_per_second: f64) -> Result<()> {
     let now = SystemTime::now()
         .duration_since(UNIX_EPOCH)
         .unwrap_or_default()
@@ -448,9 +437,12 @@ fn report(state: &State, csv: &mut BufWriter<File>, batches_per_second: f64) -> 
     let targets = state.config().map.targets();
     let focus = state.focus().map_or("none", |f| targets[f].class.name());
     let rows = state.report();
+    // One report's rows go to the file together, or none of them.
+    let mut lines = String::new();
     for row in &rows {
+        use std::fmt::Write as _;
         writeln!(
-            csv,
+            lines,
             "{now:.3},{},{},{},{},{},{:.6},{:.6},{:.6},{:.4},{:.4},{focus}",
             state.learner_updates(),
             state.storage().len(),
@@ -462,9 +454,10 @@ fn report(state: &State, csv: &mut BufWriter<File>, batches_per_second: f64) -> 
             row.querying_ratio,
             row.richness,
             row.success_rate,
-        )?;
+        )
+        .expect("writing to a String");
     }
-    csv.flush()?;
+    csv.append(&lines)?;
     let per_target = rows
         .iter()
         .map(|r| {

@@ -166,7 +166,11 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("storage-daemon: {e:#}");
-            ExitCode::FAILURE
+            if proto::run_files::is_disk_full(e.as_ref()) {
+                ExitCode::from(proto::run_files::EXIT_DISK_FULL)
+            } else {
+                ExitCode::FAILURE
+            }
         }
     }
 }

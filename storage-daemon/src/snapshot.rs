@@ -23,22 +23,28 @@ use crate::storage::{Entry, GoalStorage, Totals};
 pub fn write(state: &State, dir: &Path) -> Result<u64, SnapshotError> {
     let path = dir.join(SNAPSHOT_FILE);
     let temporary = temporary_in(dir, std::process::id());
-    let io = |source| SnapshotError::Io {
-        path: temporary.clone(),
-        source,
-    };
-    let file = File::create(&temporary).map_err(io)?;
-    let mut out = Summing {
-        inner: BufWriter::with_capacity(1 << 20, file),
-        sum: Checksum::new(),
-    };
-    write_body(state, &mut out).map_err(io)?;
-    let sum = out.sum.clone().finish();
-    out.inner.write_all(&sum.to_le_bytes()).map_err(io)?;
-    let length = out.sum.length() + 8;
-    let file = out.inner.into_inner().map_err(|e| io(e.into_error()))?;
-    file.sync_all().map_err(io)?;
-    drop(file);
+    let written = (|| -> io::Result<u64> {
+        let file = File::create(&temporary)?;
+        let mut out = Summing {
+            inner: BufWriter::with_capacity(1 << 20, file),
+            sum: Checksum::new(),
+        };
+        write_body(state, &mut out)?;
+        let sum = out.sum.clone().finish();
+        out.inner.write_all(&sum.to_le_bytes())?;
+        let length = out.sum.length() + 8;
+        let file = out.inner.into_inner().map_err(|e| e.into_error())?;
+        file.sync_all()?;
+        Ok(length)
+    })();
+    let length = written.map_err(|source| {
+        // A full disk leaves no half-written snapshot holding the space.
+        let _ = std::fs::remove_file(&temporary);
+        SnapshotError::Io {
+            path: temporary.clone(),
+            source,
+        }
+    })?;
     std::fs::rename(&temporary, &path).map_err(|source| SnapshotError::Io {
         path: path.clone(),
         source,

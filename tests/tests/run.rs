@@ -622,3 +622,62 @@ fn another_users_file_under_the_prefix_is_refused() {
     assert_one_line_error(&out, 2, "belongs to user 65534", "a planted file");
     assert!(!dir.join("run.json").exists(), "the run started");
 }
+
+/// A mount that is undone when dropped.
+struct Mounted(PathBuf);
+
+impl Drop for Mounted {
+    fn drop(&mut self) {
+        let _ = Command::new("umount").arg(&self.0).status();
+    }
+}
+
+/// A full disk (the run directory on a 4 MiB tmpfs, where this test may mount one; the first
+/// checkpoint needs 13 MB) stops the run with one line naming the file: no restart loop, no
+/// half-written checkpoint holding the space, and the CSV files end on whole rows.
+#[test]
+fn a_full_disk_stops_the_run_with_one_line_and_no_restart() {
+    let scratch = Scratch::new("disk-full");
+    let small = scratch.path().join("small");
+    std::fs::create_dir_all(&small).unwrap();
+    let mounted = Command::new("mount")
+        .args(["-t", "tmpfs", "-o", "size=4m", "tmpfs"])
+        .arg(&small)
+        .output();
+    if !mounted.is_ok_and(|o| o.status.success()) {
+        println!("skipped: a tmpfs cannot be mounted here");
+        return;
+    }
+    let _mount = Mounted(small.clone());
+    let dir = small.join("run");
+    let prefix = unique_prefix("disk-full");
+    let bin = bin_dir();
+    let mut args = small_run(&bin, dir.to_str().unwrap(), &prefix, "1000");
+    args.extend(["--map", "tiny-2n", "--method", "a3c"]);
+    let out = run_script(&args);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(1), "{text}");
+    assert!(
+        text.contains("stopping: the learner found the disk full"),
+        "{text}"
+    );
+    assert!(
+        text.contains("checkpoint-0000000050.safetensors") && text.contains("No space left"),
+        "the learner's line names the file: {text}"
+    );
+    assert!(!text.contains("resuming it"), "a restart: {text}");
+    let left: Vec<String> = std::fs::read_dir(dir.join("checkpoints"))
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(left.is_empty(), "left behind: {left:?}");
+    for csv in ["learner.csv", "storage.csv"] {
+        let bytes = std::fs::read(dir.join(csv)).unwrap_or_default();
+        assert!(
+            bytes.is_empty() || bytes.ends_with(b"\n"),
+            "{csv} ends mid-row"
+        );
+    }
+    assert_eq!(shm_files(&prefix), 0, "shared memory left behind");
+}
