@@ -24,6 +24,14 @@ pub fn manifest_path(run_dir: &Path) -> PathBuf {
     run_dir.join(MANIFEST_FILE)
 }
 
+fn clip_before_the_field() -> String {
+    "10".to_string()
+}
+
+fn cpu() -> String {
+    "cpu".to_string()
+}
+
 /// Every setting a run was made with, as the supervisor resolved it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RunManifest {
@@ -46,9 +54,13 @@ pub struct RunManifest {
     pub wall_clock: String,
     /// Threads of the learner's matrix products.
     pub learner_threads: u32,
-    /// The gradient-norm clip, or `off`.
+    /// The gradient-norm clip, or `off`. Manifests from before the field ran with the clip at
+    /// 10, the learner's default then.
+    #[serde(default = "clip_before_the_field")]
     pub max_grad_norm: String,
-    /// Where the learner trains: `cpu` or `cuda`.
+    /// Where the learner trains: `cpu` or `cuda` (manifests from before the field: `cpu`,
+    /// the only device then).
+    #[serde(default = "cpu")]
     pub device: String,
     /// Learner updates between checkpoints.
     #[serde(default)]
@@ -73,7 +85,8 @@ pub struct RunManifest {
     pub started: String,
     /// The machine's cores.
     pub cores: usize,
-    /// The machine in words.
+    /// The machine in words (empty in the manifests from before the field).
+    #[serde(default)]
     pub machine: String,
     /// Every part of the run, the first start first (this part last).
     #[serde(default)]
@@ -272,6 +285,20 @@ mod tests {
             (None, None, None)
         );
         assert!(m.parts.is_empty());
+        // Older still: no clip, device or machine recorded; the clip was then always 10.
+        let oldest = r#"{"map": "studio-2n2h", "method": "gdan", "actors": 2,
+            "envs_per_actor": 1, "updates": 400000, "wall_clock": "100m", "learner_threads": 1,
+            "seed": 1, "prefix": "exp-gdan", "resumed": false,
+            "started": "2026-12-12T08:19:13Z", "cores": 2}"#;
+        let m: RunManifest = serde_json::from_str(oldest).unwrap();
+        assert_eq!(
+            (
+                m.max_grad_norm.as_str(),
+                m.device.as_str(),
+                m.machine.as_str()
+            ),
+            ("10", "cpu", "")
+        );
     }
 
     #[test]

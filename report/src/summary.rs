@@ -13,6 +13,7 @@ use std::path::{Path, PathBuf};
 use crate::figures::Table;
 use crate::plot::{Chart, Series};
 use anyhow::{Context, Result, bail};
+use proto::manifest::RunManifest;
 use serde::Serialize;
 
 /// One run's evaluation curve.
@@ -56,10 +57,15 @@ pub struct RunInfo {
     /// Whether the last part was a `--resume`: `run.json` then holds that part's budget and
     /// start.
     pub resumed: bool,
+    /// Threads of the learner's matrix products (of the last part).
+    pub learner_threads: Option<u32>,
+    /// The commits the run's parts ran, first part first, as short hashes (none recorded by
+    /// the bash launcher's runs).
+    pub commits: Vec<String>,
 }
 
 impl RunInfo {
-    fn read(dir: &Path, run: &serde_json::Value) -> RunInfo {
+    fn read(dir: &Path, run: &RunManifest) -> RunInfo {
         let learner: serde_json::Value = std::fs::read_to_string(dir.join("learner.json"))
             .ok()
             .and_then(|t| serde_json::from_str(&t).ok())
@@ -72,15 +78,25 @@ impl RunInfo {
                 let last = Table::number(t.rows().last()?, c);
                 (last >= first).then_some(last - first)
             });
+        let mut commits: Vec<String> = Vec::new();
+        for part in &run.parts {
+            let short: String = part.commit.chars().take(7).collect();
+            let short = if part.dirty { short + "+" } else { short };
+            if commits.last() != Some(&short) {
+                commits.push(short);
+            }
+        }
         RunInfo {
-            updates_budget: run["updates"].as_u64(),
-            wall_clock: run["wall_clock"].as_str().unwrap_or("none").to_string(),
-            actors: run["actors"].as_u64(),
-            started: run["started"].as_str().unwrap_or("?").to_string(),
-            machine: run["machine"].as_str().map(str::to_string),
+            updates_budget: Some(run.updates),
+            wall_clock: run.wall_clock.clone(),
+            actors: Some(u64::from(run.actors)),
+            started: run.started.clone(),
+            machine: (!run.machine.is_empty()).then(|| run.machine.clone()),
             checkpoint_every: learner["checkpoint_every"].as_u64(),
             training_secs,
-            resumed: run["resumed"].as_bool().unwrap_or(false),
+            resumed: run.resumed,
+            learner_threads: Some(run.learner_threads),
+            commits,
         }
     }
 }
@@ -169,16 +185,11 @@ pub fn sei(method: &[(f64, f64)], baseline: &[(f64, f64)]) -> Option<f64> {
 
 /// Reads a run directory's method, map, seed and evaluation curve.
 pub fn read_run(dir: &Path) -> Result<RunCurve> {
-    let run: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(dir.join("run.json"))
-            .with_context(|| format!("{} is not a run directory (no run.json)", dir.display()))?,
-    )
-    .with_context(|| format!("{}/run.json is not JSON", dir.display()))?;
-    let text = |k: &str| run[k].as_str().map(str::to_string);
-    let map = text("map").with_context(|| format!("{}/run.json names no map", dir.display()))?;
-    let method =
-        text("method").with_context(|| format!("{}/run.json names no method", dir.display()))?;
-    let seed = run["seed"].as_u64().unwrap_or(1);
+    if !proto::manifest::manifest_path(dir).exists() {
+        bail!("{} is not a run directory (no run.json)", dir.display());
+    }
+    let run = RunManifest::read(dir)?;
+    let (map, method, seed) = (run.map.clone(), run.method.clone(), run.seed);
     let eval = dir.join(proto::run_files::EVAL_CSV);
     if !eval.exists() {
         bail!("{} has no evaluation yet (eval.csv)", dir.display());
@@ -541,8 +552,8 @@ pub fn paper_tables(by_map: &BTreeMap<String, Vec<MethodSummary>>) -> String {
 pub fn provenance(runs: &[&RunCurve], shown: &dyn Fn(&Path) -> String) -> String {
     let mut md = String::from(
         "\n## How these numbers were made\n\n\
-         | run | method | seed | budget | reached | training time | actors | started (UTC) | machine |\n\
-         |---|---|---|---|---|---|---|---|---|\n",
+         | run | method | seed | budget | reached | training time | actors | learner threads | commit | started (UTC) | machine |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in runs {
         let i = &r.info;
@@ -561,14 +572,20 @@ pub fn provenance(runs: &[&RunCurve], shown: &dyn Fn(&Path) -> String) -> String
             }
         );
         md += &format!(
-            "| `{}` | {} | {} | {budget} | {} updates | {} | {} | {} | {} |\n",
+            "| `{}` | {} | {} | {budget} | {} updates | {} | {} | {} | {} | {} | {} |\n",
             shown(&r.dir),
             r.method,
             r.seed,
             r.overall.last().map_or(0.0, |p| p.0),
             i.training_secs
-                .map_or("?".to_string(), |t| format!("{:.0} min", t / 60.0)),
+                .map_or("?".to_string(), |t| format!("{:.1} h", t / 3600.0)),
             i.actors.map_or("?".to_string(), |a| a.to_string()),
+            i.learner_threads.map_or("?".to_string(), |t| t.to_string()),
+            if i.commits.is_empty() {
+                "not recorded".to_string()
+            } else {
+                i.commits.join(", ")
+            },
             i.started,
             i.machine.as_deref().unwrap_or("not recorded"),
         );
@@ -743,12 +760,18 @@ mod tests {
                 wall_clock: "52m".into(),
                 actors: Some(4),
                 resumed: true,
+                training_secs: Some(5_400.0),
+                learner_threads: Some(1),
+                commits: vec!["4dbdedc".into(), "5539047+".into()],
                 ..RunInfo::default()
             },
         };
         let md = provenance(&[&run], &|p: &Path| p.display().to_string());
         assert!(
-            md.contains("| 70000 updates or 52m (its last part, resumed) | 60000 updates |"),
+            md.contains(
+                "| 70000 updates or 52m (its last part, resumed) | 60000 updates | 1.5 h | 4 | 1 \
+                 | 4dbdedc, 5539047+ |"
+            ),
             "{md}"
         );
         assert!(
