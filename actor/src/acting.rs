@@ -27,7 +27,7 @@ use model::{LstmState, ModelConfig, Policy, SeededInit};
 use proto::episode::EpisodeResult;
 use proto::goal::GoalState;
 use proto::querying::QueryingDistribution;
-use proto::rollout::{Outcome, Rollout};
+use proto::rollout::{Outcome, Rollout, RolloutHeader};
 use proto::usage::Refusals;
 use proto::{
     Action, MAX_EPISODE_STEPS, MapName, NUM_ACTIONS, PROTOCOL_VERSION, STACK_BYTES, ServiceNames,
@@ -496,21 +496,18 @@ fn finish(
                 ("learner", "rollout"),
                 progress,
                 |out| {
-                    use std::ptr::{addr_of_mut, copy_nonoverlapping, write_bytes};
-                    addr_of_mut!((*out).version).write(PROTOCOL_VERSION);
-                    addr_of_mut!((*out).actor_id).write(options.actor_id);
-                    addr_of_mut!((*out).run_id).write(options.run_id);
-                    addr_of_mut!((*out).episode_id).write(slot.episode_id);
-                    addr_of_mut!((*out).behaviour_version).write(slot.behaviour_version);
-                    addr_of_mut!((*out).instruction).write(instruction);
-                    addr_of_mut!((*out).steps).write(steps as u32);
-                    addr_of_mut!((*out).rewards).write(slot.rewards);
-                    addr_of_mut!((*out).actions).write(slot.actions);
-                    addr_of_mut!((*out).outcome).write(outcome as u8);
-                    addr_of_mut!((*out).reserved).write(0);
-                    let obs = addr_of_mut!((*out).observations) as *mut u8;
-                    copy_nonoverlapping(slot.stacks.as_ptr(), obs, used);
-                    write_bytes(obs.add(used), 0, MAX_EPISODE_STEPS * STACK_BYTES - used);
+                    let header = RolloutHeader {
+                        actor_id: options.actor_id,
+                        run_id: options.run_id,
+                        episode_id: slot.episode_id,
+                        behaviour_version: slot.behaviour_version,
+                        instruction,
+                        steps: steps as u32,
+                        rewards: slot.rewards,
+                        actions: slot.actions,
+                        outcome: outcome as u8,
+                    };
+                    Rollout::fill(out, &header, &slot.stacks[..used]);
                 },
             )?
         };
@@ -530,17 +527,11 @@ fn finish(
                 ("storage daemon", "goal state"),
                 progress,
                 |out| {
-                    use std::ptr::{addr_of_mut, copy_nonoverlapping};
-                    addr_of_mut!((*out).version).write(PROTOCOL_VERSION);
-                    addr_of_mut!((*out).actor_id).write(options.actor_id);
-                    addr_of_mut!((*out).run_id).write(options.run_id);
-                    addr_of_mut!((*out).episode_id).write(slot.episode_id);
-                    addr_of_mut!((*out).label).write(slot.instruction);
-                    addr_of_mut!((*out).reserved).write(0);
-                    copy_nonoverlapping(
-                        slot.stacks[last..].as_ptr(),
-                        addr_of_mut!((*out).observation) as *mut u8,
-                        STACK_BYTES,
+                    GoalState::fill(
+                        out,
+                        (options.actor_id, options.run_id, slot.episode_id),
+                        slot.instruction,
+                        &slot.stacks[last..last + STACK_BYTES],
                     );
                 },
             )?;

@@ -16,7 +16,7 @@ use anyhow::{Context, Result, anyhow, bail};
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::PortFactory;
-use proto::rollout::Rollout;
+use proto::rollout::{Rollout, RolloutHeader};
 use proto::{MAX_EPISODE_STEPS, PROTOCOL_VERSION, STACK_BYTES, ServiceNames, run_config};
 use serde::{Deserialize, Serialize};
 
@@ -132,25 +132,20 @@ pub fn child(role: &str, prefix: &str, socket: Option<&str>, rounds: usize) -> R
                 }
                 let mut sample = publisher.loan_uninit().map_err(|e| anyhow!("{e:?}"))?;
                 let out = sample.payload_mut().as_mut_ptr();
-                // SAFETY: every field of the loaned rollout is written before `assume_init`.
+                let header = RolloutHeader {
+                    actor_id: 0,
+                    run_id: 0,
+                    episode_id: episode,
+                    behaviour_version: 1,
+                    instruction: 0,
+                    steps: MAX_EPISODE_STEPS as u32,
+                    rewards: [-0.01; MAX_EPISODE_STEPS],
+                    actions: [0; MAX_EPISODE_STEPS],
+                    outcome: 0,
+                };
+                // SAFETY: `fill` writes every field of the loaned rollout.
                 let sample = unsafe {
-                    use std::ptr::addr_of_mut;
-                    addr_of_mut!((*out).version).write(PROTOCOL_VERSION);
-                    addr_of_mut!((*out).actor_id).write(0);
-                    addr_of_mut!((*out).run_id).write(0);
-                    addr_of_mut!((*out).episode_id).write(episode);
-                    addr_of_mut!((*out).behaviour_version).write(1);
-                    addr_of_mut!((*out).instruction).write(0);
-                    addr_of_mut!((*out).steps).write(MAX_EPISODE_STEPS as u32);
-                    addr_of_mut!((*out).rewards).write([-0.01; MAX_EPISODE_STEPS]);
-                    addr_of_mut!((*out).actions).write([0; MAX_EPISODE_STEPS]);
-                    addr_of_mut!((*out).outcome).write(0);
-                    addr_of_mut!((*out).reserved).write(0);
-                    std::ptr::copy_nonoverlapping(
-                        stack.as_ptr(),
-                        addr_of_mut!((*out).observations) as *mut u8,
-                        stack.len(),
-                    );
+                    Rollout::fill(out, &header, &stack);
                     sample.assume_init()
                 };
                 sample.send().map_err(|e| anyhow!("{e:?}"))?;

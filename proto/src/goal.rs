@@ -32,6 +32,34 @@ pub struct GoalState {
 
 versioned!(GoalState, "goal-state");
 
+impl GoalState {
+    /// Writes a whole goal state at `out` (a loaned, uninitialised sample): this build's
+    /// protocol version, the given fields and the stack; no field is left unwritten.
+    ///
+    /// # Safety
+    /// `out` must be valid for writes of one `GoalState`.
+    pub unsafe fn fill(
+        out: *mut GoalState,
+        (actor_id, run_id, episode_id): (u32, u64, u64),
+        label: u32,
+        stack: &[u8],
+    ) {
+        use std::ptr::{addr_of_mut, copy_nonoverlapping};
+        assert_eq!(stack.len(), STACK_BYTES, "one stack");
+        // SAFETY: the caller's `out` is valid for one `GoalState`; each field is written once.
+        unsafe {
+            addr_of_mut!((*out).version).write(crate::PROTOCOL_VERSION);
+            addr_of_mut!((*out).actor_id).write(actor_id);
+            addr_of_mut!((*out).run_id).write(run_id);
+            addr_of_mut!((*out).episode_id).write(episode_id);
+            addr_of_mut!((*out).label).write(label);
+            addr_of_mut!((*out).reserved).write(0);
+            let observation = addr_of_mut!((*out).observation) as *mut u8;
+            copy_nonoverlapping(stack.as_ptr(), observation, STACK_BYTES);
+        }
+    }
+}
+
 impl fmt::Debug for GoalState {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.debug_struct("GoalState")

@@ -97,6 +97,78 @@ mod tests {
         }
     }
 
+    /// The fills write every field: what a sender gives, this build's version, the stacks,
+    /// and zeros after them (the uninitialised memory is poisoned with 0xAB first).
+    #[test]
+    fn the_fills_write_every_field_of_their_payload() {
+        use crate::goal::GoalState;
+        use crate::rollout::RolloutHeader;
+        use crate::sampling::SamplingResponse;
+        let mut rollout = Box::<Rollout>::new_uninit();
+        // SAFETY: the box holds one `Rollout` of plain bytes; 0xAB poisons it first.
+        let rollout = unsafe {
+            std::ptr::write_bytes(rollout.as_mut_ptr() as *mut u8, 0xab, size_of::<Rollout>());
+            let header = RolloutHeader {
+                actor_id: 3,
+                run_id: 0x77,
+                episode_id: 9,
+                behaviour_version: 4,
+                instruction: 1,
+                steps: 2,
+                rewards: [0.5; 30],
+                actions: [2; 30],
+                outcome: 1,
+            };
+            Rollout::fill(rollout.as_mut_ptr(), &header, &[7u8; 2 * 28_224]);
+            rollout.assume_init()
+        };
+        assert_eq!(
+            (rollout.version, rollout.run_id, rollout.reserved),
+            (PROTOCOL_VERSION, 0x77, 0)
+        );
+        assert_eq!(
+            (rollout.actor_id, rollout.episode_id, rollout.steps),
+            (3, 9, 2)
+        );
+        assert!(rollout.observations[..2 * 28_224].iter().all(|&b| b == 7));
+        assert!(rollout.observations[2 * 28_224..].iter().all(|&b| b == 0));
+
+        let mut goal = Box::<GoalState>::new_uninit();
+        // SAFETY: as above, for one `GoalState`.
+        let goal = unsafe {
+            std::ptr::write_bytes(goal.as_mut_ptr() as *mut u8, 0xab, size_of::<GoalState>());
+            GoalState::fill(goal.as_mut_ptr(), (3, 0x77, 9), 2, &[5u8; 28_224]);
+            goal.assume_init()
+        };
+        assert_eq!(
+            (goal.version, goal.run_id, goal.label, goal.reserved),
+            (PROTOCOL_VERSION, 0x77, 2, 0)
+        );
+        assert!(goal.observation.iter().all(|&b| b == 5));
+
+        let mut response = Box::<SamplingResponse>::new_uninit();
+        let stack = [9u8; 28_224];
+        // SAFETY: as above, for one `SamplingResponse`.
+        let response = unsafe {
+            std::ptr::write_bytes(
+                response.as_mut_ptr() as *mut u8,
+                0xab,
+                size_of::<SamplingResponse>(),
+            );
+            let batch = [(1u32, &stack[..]), (3, &stack[..])];
+            SamplingResponse::fill(response.as_mut_ptr(), (0x77, 5, -1), batch.into_iter());
+            response.assume_init()
+        };
+        assert_eq!(
+            (response.count, response.run_id, response.request_id),
+            (2, 0x77, 5)
+        );
+        assert_eq!((response.focused_target, response.reserved), (-1, 0));
+        assert_eq!(&response.labels[..3], &[1, 3, 0]);
+        assert!(response.observations[..2 * 28_224].iter().all(|&b| b == 9));
+        assert!(response.observations[2 * 28_224..].iter().all(|&b| b == 0));
+    }
+
     #[test]
     fn a_version_mismatch_is_reported_with_both_versions_and_the_channel() {
         let mut result = EpisodeResult {

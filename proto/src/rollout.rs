@@ -69,6 +69,62 @@ pub struct Rollout {
 
 versioned!(Rollout, "rollout");
 
+/// Every field of a rollout but its stacks and the protocol version.
+#[derive(Debug, Clone, Copy)]
+pub struct RolloutHeader {
+    /// The actor that played the episode.
+    pub actor_id: u32,
+    /// The run it belongs to.
+    pub run_id: u64,
+    /// The actor's episode counter.
+    pub episode_id: u64,
+    /// The weights version the episode was played with.
+    pub behaviour_version: u64,
+    /// The instruction.
+    pub instruction: u32,
+    /// Steps played (1 to `MAX_EPISODE_STEPS`).
+    pub steps: u32,
+    /// The rewards, zeros after `steps`.
+    pub rewards: [f32; MAX_EPISODE_STEPS],
+    /// The actions, zeros after `steps`.
+    pub actions: [u8; MAX_EPISODE_STEPS],
+    /// [`Outcome::code`] of how it ended.
+    pub outcome: u8,
+}
+
+impl Rollout {
+    /// Writes a whole rollout at `out` (a loaned, uninitialised sample): `header`, this
+    /// build's protocol version, `stacks` (the played steps' observation stacks back to back)
+    /// and zeros after them. No field is left unwritten, so the sample may be taken as
+    /// initialised afterwards.
+    ///
+    /// # Safety
+    /// `out` must be valid for writes of one `Rollout`.
+    pub unsafe fn fill(out: *mut Rollout, header: &RolloutHeader, stacks: &[u8]) {
+        use std::ptr::{addr_of_mut, copy_nonoverlapping, write_bytes};
+        let all = MAX_EPISODE_STEPS * STACK_BYTES;
+        assert!(stacks.len() <= all, "{} stack bytes", stacks.len());
+        // SAFETY: the caller's `out` is valid for one `Rollout`; each field is written once,
+        // through raw pointers, and the observations in full.
+        unsafe {
+            addr_of_mut!((*out).version).write(crate::PROTOCOL_VERSION);
+            addr_of_mut!((*out).actor_id).write(header.actor_id);
+            addr_of_mut!((*out).run_id).write(header.run_id);
+            addr_of_mut!((*out).episode_id).write(header.episode_id);
+            addr_of_mut!((*out).behaviour_version).write(header.behaviour_version);
+            addr_of_mut!((*out).instruction).write(header.instruction);
+            addr_of_mut!((*out).steps).write(header.steps);
+            addr_of_mut!((*out).rewards).write(header.rewards);
+            addr_of_mut!((*out).actions).write(header.actions);
+            addr_of_mut!((*out).outcome).write(header.outcome);
+            addr_of_mut!((*out).reserved).write(0);
+            let obs = addr_of_mut!((*out).observations) as *mut u8;
+            copy_nonoverlapping(stacks.as_ptr(), obs, stacks.len());
+            write_bytes(obs.add(stacks.len()), 0, all - stacks.len());
+        }
+    }
+}
+
 impl fmt::Debug for Rollout {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.debug_struct("Rollout")

@@ -59,6 +59,44 @@ pub struct SamplingResponse {
 
 versioned!(SamplingResponse, "sampling-response");
 
+impl SamplingResponse {
+    /// Writes a whole response at `out` (a loaned, uninitialised sample): this build's
+    /// protocol version, the header, the labels and stacks of `batch` (at most
+    /// `MAX_SUPCON_BATCH`), zeros after them; no field is left unwritten.
+    ///
+    /// # Safety
+    /// `out` must be valid for writes of one `SamplingResponse`.
+    pub unsafe fn fill<'a>(
+        out: *mut SamplingResponse,
+        (run_id, request_id, focused_target): (u64, u64, i32),
+        batch: impl ExactSizeIterator<Item = (u32, &'a [u8])>,
+    ) {
+        use std::ptr::{addr_of_mut, copy_nonoverlapping, write_bytes};
+        let count = batch.len();
+        assert!(count <= MAX_SUPCON_BATCH, "a batch of {count}");
+        // SAFETY: the caller's `out` is valid for one `SamplingResponse`; each field is
+        // written once, the stacks in full.
+        unsafe {
+            addr_of_mut!((*out).version).write(crate::PROTOCOL_VERSION);
+            addr_of_mut!((*out).count).write(count as u32);
+            addr_of_mut!((*out).run_id).write(run_id);
+            addr_of_mut!((*out).request_id).write(request_id);
+            addr_of_mut!((*out).focused_target).write(focused_target);
+            addr_of_mut!((*out).reserved).write(0);
+            let mut labels = [0u32; MAX_SUPCON_BATCH];
+            let stacks = addr_of_mut!((*out).observations) as *mut u8;
+            for (i, (label, stack)) in batch.enumerate() {
+                assert_eq!(stack.len(), STACK_BYTES, "one stack");
+                labels[i] = label;
+                copy_nonoverlapping(stack.as_ptr(), stacks.add(i * STACK_BYTES), STACK_BYTES);
+            }
+            addr_of_mut!((*out).labels).write(labels);
+            let used = count * STACK_BYTES;
+            write_bytes(stacks.add(used), 0, MAX_SUPCON_BATCH * STACK_BYTES - used);
+        }
+    }
+}
+
 impl fmt::Debug for SamplingResponse {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.debug_struct("SamplingResponse")

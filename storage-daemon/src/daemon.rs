@@ -17,9 +17,9 @@ use proto::goal::GoalState;
 use proto::querying::QueryingDistribution;
 use proto::rollout::Outcome;
 use proto::run_files::{CsvFile, DAEMON_JSON, STORAGE_CSV, STORAGE_CSV_HEADER};
-use proto::sampling::MAX_SUPCON_BATCH;
+use proto::sampling::{MAX_SUPCON_BATCH, SamplingResponse};
 use proto::usage::Refusals;
-use proto::{MAX_TARGETS, PROTOCOL_VERSION, STACK_BYTES, ServiceNames, Versioned, run_config};
+use proto::{MAX_TARGETS, PROTOCOL_VERSION, ServiceNames, Versioned, run_config};
 use tracing::{info, warn};
 
 use crate::config::DaemonConfig;
@@ -170,30 +170,17 @@ pub fn run(options: Options) -> Result<()> {
                 .loan_uninit()
                 .map_err(|e| anyhow::anyhow!("cannot loan a SupCon response: {e:?}"))?;
             let out = response.payload_mut().as_mut_ptr();
-            // SAFETY: `out` points to one `SamplingResponse` of loaned shared memory. Every
-            // field is written below through raw pointers (no reference to uninitialised
-            // memory is made): the header fields, all labels, the used stacks from the storage
-            // and zeros after them, so the value is fully initialised before `assume_init`.
+            let batch = slots.iter().map(|&slot| {
+                let slot = slot as usize;
+                (
+                    state.storage().entry(slot).label,
+                    state.storage().stack(slot),
+                )
+            });
+            // SAFETY: `out` points to one `SamplingResponse` of loaned shared memory, which
+            // `fill` writes in full.
             let response = unsafe {
-                use std::ptr::{addr_of_mut, copy_nonoverlapping, write_bytes};
-                addr_of_mut!((*out).version).write(PROTOCOL_VERSION);
-                addr_of_mut!((*out).count).write(slots.len() as u32);
-                addr_of_mut!((*out).run_id).write(run_id);
-                addr_of_mut!((*out).request_id).write(ask.request_id);
-                addr_of_mut!((*out).focused_target).write(focus);
-                addr_of_mut!((*out).reserved).write(0);
-                let mut labels = [0u32; MAX_SUPCON_BATCH];
-                for (l, &slot) in labels.iter_mut().zip(&slots) {
-                    *l = state.storage().entry(slot as usize).label;
-                }
-                addr_of_mut!((*out).labels).write(labels);
-                let stacks = addr_of_mut!((*out).observations) as *mut u8;
-                for (i, &slot) in slots.iter().enumerate() {
-                    let stack = state.storage().stack(slot as usize);
-                    copy_nonoverlapping(stack.as_ptr(), stacks.add(i * STACK_BYTES), STACK_BYTES);
-                }
-                let used = slots.len() * STACK_BYTES;
-                write_bytes(stacks.add(used), 0, MAX_SUPCON_BATCH * STACK_BYTES - used);
+                SamplingResponse::fill(out, (run_id, ask.request_id, focus), batch);
                 response.assume_init()
             };
             response

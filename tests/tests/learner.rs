@@ -7,7 +7,7 @@ use std::time::Duration;
 use candle_core::Device;
 use iceoryx2::prelude::*;
 use model::{ModelConfig, Policy, SeededInit};
-use proto::rollout::Rollout;
+use proto::rollout::{Rollout, RolloutHeader};
 use proto::run_files::{checkpoint_path, list_checkpoints};
 use proto::weights::WeightsHeader;
 use proto::{PROTOCOL_VERSION, STACK_BYTES, ServiceNames, run_config};
@@ -55,29 +55,29 @@ impl Actor {
     fn send_of(&self, run_id: u64, version: u32, episode: u64) {
         let mut sample = self.rollouts.loan_uninit().unwrap();
         let out = sample.payload_mut().as_mut_ptr();
-        // SAFETY: every field of the loaned rollout is written before `assume_init`.
+        let mut rewards = [0.0f32; 30];
+        rewards[..5].copy_from_slice(&[-0.01, -0.01, -0.01, -0.01, 9.99]);
+        let mut actions = [0u8; 30];
+        actions[..5].copy_from_slice(&[2, 0, 2, 1, 2]);
+        let header = RolloutHeader {
+            actor_id: 0,
+            run_id,
+            episode_id: episode,
+            behaviour_version: 1,
+            instruction: (episode % 4) as u32,
+            steps: 5,
+            rewards,
+            actions,
+            outcome: 1,
+        };
+        let stacks: Vec<u8> = (0..30 * STACK_BYTES as u64)
+            .map(|i| ((i * 7 + episode * 13) % 251) as u8)
+            .collect();
+        // SAFETY: `fill` writes every field of the loaned rollout; the version is then
+        // overwritten with the one this test sends.
         let sample = unsafe {
-            use std::ptr::addr_of_mut;
-            addr_of_mut!((*out).version).write(version);
-            addr_of_mut!((*out).actor_id).write(0);
-            addr_of_mut!((*out).run_id).write(run_id);
-            addr_of_mut!((*out).episode_id).write(episode);
-            addr_of_mut!((*out).behaviour_version).write(1);
-            addr_of_mut!((*out).instruction).write((episode % 4) as u32);
-            addr_of_mut!((*out).steps).write(5);
-            let mut rewards = [0.0f32; 30];
-            rewards[..5].copy_from_slice(&[-0.01, -0.01, -0.01, -0.01, 9.99]);
-            addr_of_mut!((*out).rewards).write(rewards);
-            let mut actions = [0u8; 30];
-            actions[..5].copy_from_slice(&[2, 0, 2, 1, 2]);
-            addr_of_mut!((*out).actions).write(actions);
-            addr_of_mut!((*out).outcome).write(1);
-            addr_of_mut!((*out).reserved).write(0);
-            let obs = addr_of_mut!((*out).observations) as *mut u8;
-            for i in 0..30 * STACK_BYTES {
-                obs.add(i)
-                    .write(((i as u64 * 7 + episode * 13) % 251) as u8);
-            }
+            Rollout::fill(out, &header, &stacks);
+            std::ptr::addr_of_mut!((*out).version).write(version);
             sample.assume_init()
         };
         sample.send().unwrap();
