@@ -167,18 +167,6 @@ fn check_max_grad_norm(text: &str) -> Result<(), String> {
     }
 }
 
-fn check_prefix(prefix: &str) -> Result<(), String> {
-    let ok = (1..=40).contains(&prefix.len())
-        && prefix
-            .bytes()
-            .all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_');
-    if ok {
-        Ok(())
-    } else {
-        Err("--prefix takes 1 to 40 characters from A-Z, a-z, 0-9, '-' and '_'".to_string())
-    }
-}
-
 /// A setting that a resumed run keeps: the flag may repeat the run's value, not change it.
 fn keep<T: PartialEq + std::fmt::Display>(
     flag: &str,
@@ -348,7 +336,7 @@ impl RunConfig {
             return Err("--eval-episodes must be at least 1".to_string());
         }
         let prefix = flags.prefix.unwrap_or_else(|| format!("r{pid}"));
-        check_prefix(&prefix)?;
+        proto::ServiceNames::new(&prefix).map_err(|e| e.to_string())?;
         let run_dir = match flags.run_dir {
             Some(d) => d,
             None if flags.resume => return Err("--resume needs --run-dir".to_string()),
@@ -557,7 +545,7 @@ mod tests {
                 &["--checkpoint-every", "0"],
                 "--checkpoint-every must be at least 1",
             ),
-            (&["--prefix", "a/b"], "--prefix takes 1 to 40 characters"),
+            (&["--prefix", "a/b"], "invalid run prefix `a/b`"),
             (&["--device", "tpu"], "--device takes cpu or cuda"),
             (&["--resume"], "needs its manifest"),
         ] {
