@@ -13,6 +13,8 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use anyhow::{Context, Result, anyhow, bail};
 use candle_core::{Device, Tensor};
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use proto::rollout::{Outcome, Rollout};
@@ -265,6 +267,39 @@ fn open_csv(path: &Path, resume: bool) -> Result<CsvFile> {
     Ok(CsvFile::open(path, CSV_HEADER)?)
 }
 
+/// The learner's iceoryx2 ports, opened together (the node last, so it outlives them).
+struct Ports {
+    rollouts: Subscriber<ipc::Service, Rollout, ()>,
+    weights: Publisher<ipc::Service, [f32], WeightsHeader>,
+    node: Node<ipc::Service>,
+}
+
+impl Ports {
+    /// Creates the run `prefix`'s node and opens the rollout subscriber and the weights
+    /// publisher (for `n_params` floats) on it.
+    fn open(prefix: &str, n_params: usize) -> Result<Ports> {
+        let names = ServiceNames::new(prefix)?;
+        let node = NodeBuilder::new()
+            .config(&run_config(prefix)?)
+            .create::<ipc::Service>()
+            .map_err(|e| anyhow!("cannot create the learner's iceoryx2 node: {e:?}"))?;
+        let rollouts = proto::rollout::open_service(&node, &names)?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| anyhow!("cannot subscribe to rollouts: {e:?}"))?;
+        let weights = proto::weights::open_service(&node, &names)?
+            .publisher_builder()
+            .initial_max_slice_len(n_params)
+            .create()
+            .map_err(|e| anyhow!("cannot publish weights: {e:?}"))?;
+        Ok(Ports {
+            rollouts,
+            weights,
+            node,
+        })
+    }
+}
+
 /// How a learner run ended; both after a final checkpoint.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Stopped {
@@ -288,20 +323,12 @@ pub fn run(options: LearnerOptions) -> Result<Stopped> {
     let n_targets = options.map.targets().len();
     let n_params = trainer.policy.n_params();
 
-    let names = ServiceNames::new(&options.prefix)?;
-    let node = NodeBuilder::new()
-        .config(&run_config(&options.prefix)?)
-        .create::<ipc::Service>()
-        .map_err(|e| anyhow!("cannot create the learner's iceoryx2 node: {e:?}"))?;
-    let rollouts = proto::rollout::open_service(&node, &names)?
-        .subscriber_builder()
-        .create()
-        .map_err(|e| anyhow!("cannot subscribe to rollouts: {e:?}"))?;
-    let weights = proto::weights::open_service(&node, &names)?
-        .publisher_builder()
-        .initial_max_slice_len(n_params)
-        .create()
-        .map_err(|e| anyhow!("cannot publish weights: {e:?}"))?;
+    // The node is bound first, so it is dropped after the ports made from it.
+    let Ports {
+        node,
+        rollouts,
+        weights,
+    } = Ports::open(&options.prefix, n_params)?;
     let mut daemon = if options.supcon {
         Some(DaemonClient::open(&options.prefix, options.run_id).map_err(anyhow::Error::msg)?)
     } else {

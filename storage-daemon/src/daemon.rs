@@ -12,12 +12,16 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use anyhow::{Context, Result, bail};
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::server::Server;
+use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use proto::episode::EpisodeResult;
 use proto::goal::GoalState;
 use proto::querying::QueryingDistribution;
 use proto::rollout::Outcome;
 use proto::run_files::{CsvFile, DAEMON_JSON, STORAGE_CSV, STORAGE_CSV_HEADER};
-use proto::sampling::{MAX_SUPCON_BATCH, SamplingResponse};
+use proto::sampling::{MAX_SUPCON_BATCH, SamplingRequest, SamplingResponse};
 use proto::usage::Refusals;
 use proto::{MAX_TARGETS, PROTOCOL_VERSION, ServiceNames, Versioned, run_config};
 use tracing::{info, warn};
@@ -42,6 +46,49 @@ pub struct Options {
     pub config: DaemonConfig,
     /// The run's id: messages of another run are refused.
     pub run_id: u64,
+}
+
+/// The daemon's iceoryx2 ports, opened together (the node last, so it outlives them).
+struct Ports {
+    goals: Subscriber<ipc::Service, GoalState, ()>,
+    results: Subscriber<ipc::Service, EpisodeResult, ()>,
+    querying: Publisher<ipc::Service, QueryingDistribution, ()>,
+    server: Server<ipc::Service, SamplingRequest, (), SamplingResponse, ()>,
+    node: Node<ipc::Service>,
+}
+
+impl Ports {
+    /// Creates the run `prefix`'s node and opens every port of the daemon on it.
+    fn open(prefix: &str) -> Result<Ports> {
+        let names = ServiceNames::new(prefix)?;
+        let node = NodeBuilder::new()
+            .config(&run_config(prefix)?)
+            .create::<ipc::Service>()
+            .map_err(|e| anyhow::anyhow!("cannot create the daemon's iceoryx2 node: {e:?}"))?;
+        let goals = proto::goal::open_service(&node, &names)?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| anyhow::anyhow!("cannot subscribe to goal states: {e:?}"))?;
+        let results = proto::episode::open_service(&node, &names)?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| anyhow::anyhow!("cannot subscribe to episode results: {e:?}"))?;
+        let querying = proto::querying::open_service(&node, &names)?
+            .publisher_builder()
+            .create()
+            .map_err(|e| anyhow::anyhow!("cannot publish the querying distribution: {e:?}"))?;
+        let server = proto::sampling::open_service(&node, &names)?
+            .server_builder()
+            .create()
+            .map_err(|e| anyhow::anyhow!("cannot serve SupCon batches: {e:?}"))?;
+        Ok(Ports {
+            goals,
+            results,
+            querying,
+            server,
+            node,
+        })
+    }
 }
 
 /// Logs a line when one is due.
@@ -93,27 +140,14 @@ pub fn run(options: Options) -> Result<()> {
     std::fs::write(run_dir.join(DAEMON_JSON), json + "\n")?;
     let mut csv = open_csv(&run_dir.join(STORAGE_CSV))?;
 
-    let names = ServiceNames::new(&prefix)?;
-    let node = NodeBuilder::new()
-        .config(&run_config(&prefix)?)
-        .create::<ipc::Service>()
-        .map_err(|e| anyhow::anyhow!("cannot create the daemon's iceoryx2 node: {e:?}"))?;
-    let goals = proto::goal::open_service(&node, &names)?
-        .subscriber_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("cannot subscribe to goal states: {e:?}"))?;
-    let results = proto::episode::open_service(&node, &names)?
-        .subscriber_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("cannot subscribe to episode results: {e:?}"))?;
-    let querying = proto::querying::open_service(&node, &names)?
-        .publisher_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("cannot publish the querying distribution: {e:?}"))?;
-    let server = proto::sampling::open_service(&node, &names)?
-        .server_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("cannot serve SupCon batches: {e:?}"))?;
+    // The node is bound first, so it is dropped after the ports made from it.
+    let Ports {
+        node,
+        goals,
+        results,
+        querying,
+        server,
+    } = Ports::open(&prefix)?;
     info!(
         "serving run {prefix}: map {}, method {} (sampling {}, querying {}), capacity {}, \
          warm-up {} goal states, {}",
