@@ -52,7 +52,7 @@ pub struct RunInfo {
     pub machine: Option<String>,
     /// Updates between checkpoints.
     pub checkpoint_every: Option<u64>,
-    /// Seconds between the learner's first and last rows.
+    /// Seconds of training: between the learner's rows, without the gaps between parts.
     pub training_secs: Option<f64>,
     /// Whether the last part was a `--resume`: `run.json` then holds that part's budget and
     /// start.
@@ -74,9 +74,8 @@ impl RunInfo {
             .ok()
             .and_then(|t| {
                 let c = t.column("unix_time").ok()?;
-                let first = Table::number(t.rows().first()?, c);
-                let last = Table::number(t.rows().last()?, c);
-                (last >= first).then_some(last - first)
+                let times: Vec<f64> = t.rows().iter().map(|r| Table::number(r, c)).collect();
+                Some(training_time(&times))
             });
         let mut commits: Vec<String> = Vec::new();
         for part in &run.parts {
@@ -99,6 +98,17 @@ impl RunInfo {
             commits,
         }
     }
+}
+
+/// Seconds of training in a learner.csv's row times: the sum of the gaps between rows, less
+/// the gaps of over a minute (the learner writes a row every 5 s, so a longer gap is a run
+/// stopped and resumed later, not training).
+pub fn training_time(times: &[f64]) -> f64 {
+    times
+        .windows(2)
+        .map(|w| w[1] - w[0])
+        .filter(|gap| (0.0..=60.0).contains(gap))
+        .sum()
 }
 
 /// A curve's value at `x`: linear between its points, `None` before the first or after the
@@ -781,6 +791,14 @@ mod tests {
             ),
             "{md}"
         );
+    }
+
+    /// A resumed run's hours of training leave out the night between its parts.
+    #[test]
+    fn training_time_leaves_out_the_gaps_between_parts() {
+        let times = [0.0, 5.0, 10.0, 15.0, 3_615.0, 3_620.0, 3_625.0];
+        assert_eq!(training_time(&times), 25.0);
+        assert_eq!(training_time(&[7.0]), 0.0);
     }
 
     /// The paper's convention on the same made-up curves as below: baseline B's best 0.3 at
