@@ -482,7 +482,7 @@ fn private_to_this_user(prefix: &str, dir: &Path) {
         println!("not root: the write as a second user is not tried");
         return;
     }
-    let as_nobody = Command::new("setpriv")
+    let Ok(as_nobody) = Command::new("setpriv")
         .args([
             "--reuid=65534",
             "--regid=65534",
@@ -492,7 +492,10 @@ fn private_to_this_user(prefix: &str, dir: &Path) {
         ])
         .arg(format!("printf 'xxxxxxxx' >> '{}'", counter.display()))
         .output()
-        .expect("run setpriv");
+    else {
+        println!("no setpriv here: the write as a second user is not tried");
+        return;
+    };
     assert!(
         !as_nobody.status.success(),
         "a second user wrote into {}",
