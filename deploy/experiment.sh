@@ -71,7 +71,7 @@ one_run() {
     fi
     mkdir -p "$OUT/logs"
     echo "[experiment] $map $method seed $seed: starting (log: $OUT/logs/$map-$method-seed$seed.log)"
-    if "$ROOT/deploy/run.sh" "${args[@]}" "${EXTRA[@]}" >"$OUT/logs/$map-$method-seed$seed.log" 2>&1; then
+    if "$ROOT/deploy/run.sh" "${args[@]}" "${EXTRA[@]}" >>"$OUT/logs/$map-$method-seed$seed.log" 2>&1; then
         echo "[experiment] $map $method seed $seed: done"
     else
         echo "[experiment] $map $method seed $seed: FAILED (see its log)"
