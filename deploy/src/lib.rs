@@ -194,7 +194,7 @@ fn live_nodes(prefix: &str) -> Result<usize> {
 /// The files of `prefix` in /dev/shm (iceoryx2's shared memory), with their owners' uids.
 fn shm_files(prefix: &str) -> Vec<(std::path::PathBuf, u32)> {
     use std::os::unix::fs::MetadataExt;
-    let stem = format!("lsa_{prefix}_");
+    let stem = proto::services::file_stem(prefix);
     std::fs::read_dir("/dev/shm")
         .map(|d| {
             d.flatten()

@@ -25,12 +25,17 @@ fn validate_prefix(prefix: &str) -> Result<(), ProtoError> {
     }
 }
 
+/// How the shared-memory and iceoryx2 files of the run `prefix` begin: `lsa_<prefix>_`.
+pub fn file_stem(prefix: &str) -> String {
+    format!("lsa_{prefix}_")
+}
+
 /// The iceoryx2 configuration for a run: the built-in defaults (no config file is read) with
 /// `global.prefix` set to `lsa_<prefix>_`.
 pub fn run_config(prefix: &str) -> Result<Config, ProtoError> {
     validate_prefix(prefix)?;
     let mut config = Config::default();
-    let file_prefix = format!("lsa_{prefix}_");
+    let file_prefix = file_stem(prefix);
     config.global.prefix = FileName::new(file_prefix.as_bytes())
         .map_err(|_| ProtoError::InvalidPrefix(prefix.to_string()))?;
     Ok(config)
@@ -214,7 +219,7 @@ where
 pub fn remove_stale_files(prefix: &str) -> std::io::Result<usize> {
     validate_prefix(prefix)
         .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidInput, e))?;
-    let stem = format!("lsa_{prefix}_");
+    let stem = file_stem(prefix);
     let mut removed = 0;
     let mut pending = vec![
         std::path::PathBuf::from("/dev/shm"),
