@@ -18,7 +18,7 @@ use model::Policy;
 use nalgebra::Point2;
 use proto::rollout::Outcome;
 use proto::{FRAME_BYTES, MapName, OBS_HEIGHT, OBS_WIDTH, PLANE_BYTES, STACK_BYTES};
-use report::font;
+use report::plot::{Align, caption};
 
 use crate::eval::play_greedy_watched;
 use crate::picture::top_down;
@@ -31,9 +31,9 @@ const PANEL: u32 = OBS_WIDTH as u32 * UPSCALE;
 /// Margin around and between the panels.
 const MARGIN: u32 = 8;
 /// Height of the text strip above the panels.
-const STRIP: u32 = 44;
-/// Font scale of the text.
-const TEXT_SCALE: u32 = 2;
+const STRIP: u32 = 52;
+/// Height of the text in pixels.
+const TEXT_SIZE: f32 = 19.0;
 /// How long each step is shown, and the last frame.
 const STEP_MS: u32 = 250;
 const LAST_MS: u32 = 2000;
@@ -98,7 +98,7 @@ pub fn record(
             outcome_name(outcome).replace(' ', "-")
         ));
         let header = format!(
-            "EPISODE {} OF {episodes} · FIND THE {} ({})",
+            "episode {} of {episodes} · find the {} ({})",
             i + 1,
             spec.class.name(),
             spec.difficulty.name()
@@ -172,11 +172,12 @@ fn compose(
     let height = STRIP + PANEL + MARGIN;
     let mut canvas = RgbImage::from_pixel(width, height, Rgb([255, 255, 255]));
     let ink = Rgb([20, 20, 20]);
-    font::draw(&mut canvas, MARGIN as i64, 6, header, TEXT_SCALE, ink);
+    let left = MARGIN as i32;
+    caption(&mut canvas, (left, 4), header, TEXT_SIZE, ink, Align::Left)?;
     let (status, colour) = match m.outcome {
-        None => (format!("STEP {step}"), ink),
+        None => (format!("step {step}"), ink),
         Some(o) => (
-            format!("STEP {step} · {}", outcome_name(o)),
+            format!("step {step} · {}", outcome_name(o)),
             match o {
                 Outcome::Success => Rgb([0, 150, 60]),
                 Outcome::WrongTarget => Rgb([210, 30, 30]),
@@ -184,10 +185,25 @@ fn compose(
             },
         ),
     };
-    font::draw(&mut canvas, MARGIN as i64, 24, &status, TEXT_SCALE, colour);
-    let age = format!("AFTER {updates} UPDATES");
-    let right = (width - MARGIN - font::text_width(&age) * TEXT_SCALE) as i64;
-    font::draw(&mut canvas, right, 24, &age, TEXT_SCALE, Rgb([90, 90, 90]));
+    caption(
+        &mut canvas,
+        (left, 27),
+        &status,
+        TEXT_SIZE,
+        colour,
+        Align::Left,
+    )?;
+    let age = format!("after {updates} updates");
+    let right = (width - MARGIN) as i32;
+    let grey = Rgb([90, 90, 90]);
+    caption(
+        &mut canvas,
+        (right, 27),
+        &age,
+        TEXT_SIZE,
+        grey,
+        Align::Right,
+    )?;
     for y in 0..PANEL {
         for x in 0..PANEL {
             let i = 3 * ((y / UPSCALE) as usize * OBS_WIDTH + (x / UPSCALE) as usize);

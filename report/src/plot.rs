@@ -1,12 +1,21 @@
-//! Line charts as PNG, drawn pixel by pixel with the built-in [`crate::font`]: the figures of a
-//! run (success rate per target against updates, and the L-SA diagnostics of SPEC §5).
+//! Every picture's drawing, on plotters: the line charts of a run and of an experiment (success
+//! per target against updates, the L-SA diagnostics of SPEC §5, bands over seeds), and the
+//! caption lines of `actor eval --video`'s films.
+//!
+//! Text is a plotters element of ours, [`Label`], laid out and rasterised with `ab_glyph` from
+//! an embedded font (Noto Sans, compiled in, so no font file is needed on the machine).
+//! plotters' own `ab_glyph` text drops each glyph's side bearing and rounds the pen position
+//! per glyph, which spaces letters unevenly ("overa ll"); [`Label`] places every glyph at its
+//! outline's own bounds.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
 
-use anyhow::{Context, Result};
+use ab_glyph::{Font, FontRef, PxScale, ScaleFont, point};
 use image::{Rgb, RgbImage};
-
-use crate::font;
+use plotters::element::{Drawable, PointCollection};
+use plotters::prelude::*;
+use plotters_backend::{BackendCoord, DrawingErrorKind};
 
 /// One line of a chart, optionally with a band of ± `spread` around it.
 #[derive(Debug, Clone, PartialEq)]
@@ -34,13 +43,37 @@ pub struct Chart {
     pub y_range: Option<(f64, f64)>,
 }
 
-const W: u32 = 960;
-const H: u32 = 560;
-const LEFT: u32 = 100;
-const TOP: u32 = 56;
-const BOTTOM: u32 = 76;
-const SCALE: u32 = 2;
-const LEGEND_SWATCH: u32 = 24;
+/// What can go wrong drawing a picture.
+#[derive(Debug, thiserror::Error)]
+pub enum PlotError {
+    /// The embedded font would not load (a broken build, not a user's mistake).
+    #[error("the embedded font cannot be loaded")]
+    Font,
+    /// plotters refused to draw.
+    #[error("cannot draw {what}: {message}")]
+    Draw {
+        /// The picture.
+        what: String,
+        /// plotters' words.
+        message: String,
+    },
+    /// The PNG could not be written.
+    #[error("cannot write {}: {source}", path.display())]
+    Write {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: image::ImageError,
+    },
+}
+
+/// Width and height of a chart in pixels.
+pub const SIZE: (u32, u32) = (960, 560);
+/// Width of the legend column right of the plot, at most (it shrinks to the longest name).
+const LEGEND_MAX: u32 = 300;
+const LEGEND_SWATCH: i32 = 28;
+/// Noto Sans Regular (Apache 2.0), from the `ttf-noto-sans` crate.
+const FONT: &[u8] = ttf_noto_sans::REGULAR;
 
 /// Colours of the lines, in order (a 10-colour palette that stays apart for colour-blind eyes
 /// as far as 10 colours can).
@@ -57,9 +90,168 @@ pub const PALETTE: [[u8; 3]; 10] = [
     [23, 190, 207],
 ];
 
-const BLACK: Rgb<u8> = Rgb([0, 0, 0]);
-const GRID: Rgb<u8> = Rgb([225, 225, 225]);
-const WHITE: Rgb<u8> = Rgb([255, 255, 255]);
+const GRID: RGBColor = RGBColor(225, 225, 225);
+
+/// The embedded font, parsed once per process.
+fn font() -> Result<&'static FontRef<'static>, PlotError> {
+    static FONT_REF: OnceLock<Option<FontRef<'static>>> = OnceLock::new();
+    FONT_REF
+        .get_or_init(|| FontRef::try_from_slice(FONT).ok())
+        .as_ref()
+        .ok_or(PlotError::Font)
+}
+
+/// Where a [`Label`]'s anchor point is on its text's box, across and down.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Anchor {
+    /// The left (top) edge.
+    Start,
+    /// The middle.
+    Middle,
+    /// The right (bottom) edge.
+    End,
+}
+
+impl Anchor {
+    fn offset(self, extent: i32) -> i32 {
+        match self {
+            Anchor::Start => 0,
+            Anchor::Middle => extent / 2,
+            Anchor::End => extent,
+        }
+    }
+}
+
+/// One line of text as a plotters element: drawn at a point of the drawing area, anchored by
+/// `across` × `down`, optionally turned a quarter anticlockwise (reading upwards).
+#[derive(Debug, Clone)]
+pub struct Label {
+    at: BackendCoord,
+    /// Coverage of each inked pixel, relative to the text box's top-left corner.
+    pixels: Vec<(i32, i32, f32)>,
+    /// Width and height of the text box (advance × line height).
+    size: (i32, i32),
+    colour: RGBColor,
+    across: Anchor,
+    down: Anchor,
+    upwards: bool,
+}
+
+impl Label {
+    /// `text` at `height` pixels (the line's ascent plus descent), in `colour`.
+    pub fn new(
+        text: &str,
+        at: BackendCoord,
+        height: f32,
+        colour: RGBColor,
+    ) -> Result<Label, PlotError> {
+        let font = font()?;
+        // ab_glyph's scale is the ascent-to-descent height in pixels.
+        let scaled = font.as_scaled(PxScale::from(height));
+        let baseline = scaled.ascent();
+        let (mut caret, mut previous) = (0.0f32, None);
+        let mut pixels = Vec::new();
+        for c in text.chars() {
+            let id = scaled.glyph_id(c);
+            if let Some(p) = previous {
+                caret += scaled.kern(p, id);
+            }
+            let glyph = id.with_scale_and_position(scaled.scale(), point(caret, baseline));
+            if let Some(outline) = font.outline_glyph(glyph) {
+                let bounds = outline.px_bounds();
+                let (x0, y0) = (bounds.min.x as i32, bounds.min.y as i32);
+                outline.draw(|x, y, coverage| {
+                    pixels.push((x0 + x as i32, y0 + y as i32, coverage));
+                });
+            }
+            caret += scaled.h_advance(id);
+            previous = Some(id);
+        }
+        let size = (
+            caret.ceil() as i32,
+            (scaled.ascent() - scaled.descent()).ceil() as i32,
+        );
+        Ok(Label {
+            at,
+            pixels,
+            size,
+            colour,
+            across: Anchor::Start,
+            down: Anchor::Start,
+            upwards: false,
+        })
+    }
+
+    /// Anchored at `across` × `down` of its box (as the reader sees it) instead of its top left.
+    pub fn anchored(self, across: Anchor, down: Anchor) -> Label {
+        Label {
+            across,
+            down,
+            ..self
+        }
+    }
+
+    /// Turned a quarter anticlockwise, so it reads upwards.
+    pub fn upwards(self) -> Label {
+        Label {
+            upwards: true,
+            ..self
+        }
+    }
+
+    /// Width of the text in pixels.
+    pub fn width(&self) -> i32 {
+        self.size.0
+    }
+
+    /// Where each inked pixel lands, with its coverage.
+    fn placed(&self, (x, y): BackendCoord) -> impl Iterator<Item = (i32, i32, f32)> + '_ {
+        let (w, h) = self.size;
+        let upwards = self.upwards;
+        // The box as drawn: upwards, its width runs up the page and its height across.
+        let (dx, dy) = if upwards {
+            (self.across.offset(h), self.down.offset(w))
+        } else {
+            (self.across.offset(w), self.down.offset(h))
+        };
+        self.pixels.iter().map(move |&(px, py, c)| {
+            if upwards {
+                (x - dx + py, y - dy + (w - 1 - px), c)
+            } else {
+                (x - dx + px, y - dy + py, c)
+            }
+        })
+    }
+}
+
+impl<'a> PointCollection<'a, BackendCoord> for &'a Label {
+    type Point = &'a BackendCoord;
+    type IntoIter = std::iter::Once<&'a BackendCoord>;
+
+    fn point_iter(self) -> Self::IntoIter {
+        std::iter::once(&self.at)
+    }
+}
+
+impl<DB: DrawingBackend> Drawable<DB> for Label {
+    fn draw<I: Iterator<Item = BackendCoord>>(
+        &self,
+        mut points: I,
+        backend: &mut DB,
+        _: (u32, u32),
+    ) -> Result<(), DrawingErrorKind<DB::ErrorType>> {
+        let Some(at) = points.next() else {
+            return Ok(());
+        };
+        for (x, y, coverage) in self.placed(at) {
+            backend.draw_pixel(
+                (x, y),
+                self.colour.mix(coverage.min(1.0) as f64).to_backend_color(),
+            )?;
+        }
+        Ok(())
+    }
+}
 
 /// Tick positions between `lo` and `hi`: multiples of 1, 2 or 5 × 10^k, about five of them.
 pub fn ticks(lo: f64, hi: f64) -> (Vec<f64>, f64) {
@@ -100,118 +292,27 @@ pub fn tick_label(v: f64, step: f64) -> String {
     }
 }
 
-struct Canvas {
-    image: RgbImage,
-}
-
-impl Canvas {
-    fn put(&mut self, x: i64, y: i64, c: Rgb<u8>) {
-        if x >= 0 && y >= 0 && (x as u32) < W && (y as u32) < H {
-            self.image.put_pixel(x as u32, y as u32, c);
+/// The runs of consecutive finite points of `s` (a NaN breaks the line), each with its
+/// spread, and with y kept inside `(lo, hi)` so nothing is drawn outside the plot.
+fn segments(s: &Series, (lo, hi): (f64, f64)) -> Vec<Vec<(f64, f64, f64)>> {
+    let mut out = vec![Vec::new()];
+    for (i, &(x, y)) in s.points.iter().enumerate() {
+        let d = s.spread.as_ref().map_or(0.0, |d| d[i]);
+        if x.is_finite() && y.is_finite() {
+            out.last_mut()
+                .expect("never empty")
+                .push((x, y.clamp(lo, hi), d));
+        } else if !out.last().expect("never empty").is_empty() {
+            out.push(Vec::new());
         }
     }
-
-    fn blend(&mut self, x: i64, y: i64, c: [u8; 3], alpha: f32) {
-        if x >= 0 && y >= 0 && (x as u32) < W && (y as u32) < H {
-            let p = self.image.get_pixel_mut(x as u32, y as u32);
-            for (channel, &target) in p.0.iter_mut().zip(&c) {
-                *channel = (*channel as f32 * (1.0 - alpha) + target as f32 * alpha).round() as u8;
-            }
-        }
-    }
-
-    fn rect(&mut self, x0: i64, y0: i64, x1: i64, y1: i64, c: Rgb<u8>) {
-        for y in y0..=y1 {
-            for x in x0..=x1 {
-                self.put(x, y, c);
-            }
-        }
-    }
-
-    /// A line `width` pixels thick (Bresenham, a square brush).
-    fn line(&mut self, (x0, y0): (i64, i64), (x1, y1): (i64, i64), c: Rgb<u8>, width: i64) {
-        let (dx, dy) = ((x1 - x0).abs(), -(y1 - y0).abs());
-        let (sx, sy) = (if x0 < x1 { 1 } else { -1 }, if y0 < y1 { 1 } else { -1 });
-        let (mut x, mut y, mut err) = (x0, y0, dx + dy);
-        loop {
-            self.rect(x, y, x + width - 1, y + width - 1, c);
-            if x == x1 && y == y1 {
-                break;
-            }
-            let e2 = 2 * err;
-            if e2 >= dy {
-                err += dy;
-                x += sx;
-            }
-            if e2 <= dx {
-                err += dx;
-                y += sy;
-            }
-        }
-    }
-
-    fn text(&mut self, x: i64, y: i64, text: &str, c: Rgb<u8>) {
-        font::draw(&mut self.image, x, y, text, SCALE, c);
-    }
-
-    /// Text rotated a quarter turn anticlockwise, reading upwards, its left end at `y`.
-    fn text_up(&mut self, x: i64, y: i64, text: &str, c: Rgb<u8>) {
-        for (i, ch) in text.chars().enumerate() {
-            let g = font::glyph(ch);
-            let gy = y - (i as u32 * font::ADVANCE * SCALE) as i64;
-            for (row, bits) in g.iter().enumerate() {
-                for col in 0..font::WIDTH {
-                    if bits & (0x10 >> col) != 0 {
-                        let px = x + (row as u32 * SCALE) as i64;
-                        let py = gy - (col * SCALE) as i64;
-                        self.rect(px, py - SCALE as i64 + 1, px + SCALE as i64 - 1, py, c);
-                    }
-                }
-            }
-        }
-    }
-}
-
-fn text_px(text: &str) -> i64 {
-    (font::text_width(text) * SCALE) as i64
+    out.retain(|run| !run.is_empty());
+    out
 }
 
 impl Chart {
-    /// Draws the chart.
-    pub fn render(&self) -> RgbImage {
-        let mut c = Canvas {
-            image: RgbImage::from_pixel(W, H, WHITE),
-        };
-        let legend_width = self
-            .series
-            .iter()
-            .map(|s| text_px(&s.name))
-            .max()
-            .unwrap_or(0)
-            .clamp(80, 360) as u32
-            + LEGEND_SWATCH
-            + 28;
-        let right = W - legend_width;
-        let (x0, x1, y0, y1) = (LEFT as i64, right as i64, TOP as i64, (H - BOTTOM) as i64);
-        c.text(
-            ((W as i64) - text_px(&self.title)) / 2,
-            16,
-            &self.title,
-            BLACK,
-        );
-        c.text(
-            (x0 + x1 - text_px(&self.x_label)) / 2,
-            H as i64 - 26,
-            &self.x_label,
-            BLACK,
-        );
-        c.text_up(
-            16,
-            (y0 + y1 + text_px(&self.y_label)) / 2,
-            &self.y_label,
-            BLACK,
-        );
-
+    /// The x range and y range the chart shows, or `None` when no point is finite.
+    fn ranges(&self) -> Option<((f64, f64), (f64, f64))> {
         let finite = |v: &f64| v.is_finite();
         let xs: Vec<f64> = self
             .series
@@ -231,103 +332,213 @@ impl Chart {
             .filter(finite)
             .collect();
         if xs.is_empty() || ys.is_empty() {
-            c.rect(x0, y1, x1, y1, BLACK);
-            c.rect(x0, y0, x0, y1, BLACK);
-            let msg = "NO DATA YET";
-            c.text((x0 + x1 - text_px(msg)) / 2, (y0 + y1) / 2, msg, BLACK);
-            return c.image;
+            return None;
         }
         let min = |v: &[f64]| v.iter().copied().fold(f64::INFINITY, f64::min);
         let max = |v: &[f64]| v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        let (mut xlo, mut xhi) = (min(&xs), max(&xs));
+        let (xlo, mut xhi) = (min(&xs), max(&xs));
         if xhi <= xlo {
             xhi = xlo + 1.0;
-            xlo -= 0.0;
         }
-        let (ylo, yhi) = self.y_range.unwrap_or_else(|| {
+        let y = self.y_range.unwrap_or_else(|| {
             let (lo, hi) = (min(&ys), max(&ys));
             let pad = ((hi - lo) * 0.05).max(1e-9);
             (lo - pad, hi + pad)
         });
-        let px = |x: f64| x0 + ((x - xlo) / (xhi - xlo) * (x1 - x0) as f64).round() as i64;
-        let py = |y: f64| y1 - ((y - ylo) / (yhi - ylo) * (y1 - y0) as f64).round() as i64;
+        Some(((xlo, xhi), y))
+    }
 
+    /// Draws the chart.
+    pub fn render(&self) -> Result<RgbImage, PlotError> {
+        let (w, h) = SIZE;
+        let mut buffer = vec![255u8; (w * h * 3) as usize];
+        self.draw(&mut buffer)?;
+        Ok(RgbImage::from_raw(w, h, buffer).expect("the buffer is w × h × 3"))
+    }
+
+    fn draw(&self, buffer: &mut [u8]) -> Result<(), PlotError> {
+        let what = format!("the chart '{}'", self.title);
+        let e = |x: &dyn std::fmt::Display| PlotError::Draw {
+            what: what.clone(),
+            message: x.to_string(),
+        };
+        let ink = RGBColor(0, 0, 0);
+        let root = BitMapBackend::with_buffer(buffer, SIZE).into_drawing_area();
+        let title = Label::new(&self.title, (SIZE.0 as i32 / 2, 8), 28.0, ink)?;
+        root.draw(&title.anchored(Anchor::Middle, Anchor::Start))
+            .map_err(|x| e(&x))?;
+        let legend: Vec<Label> = self
+            .series
+            .iter()
+            .map(|s| Label::new(&s.name, (0, 0), 20.0, ink))
+            .collect::<Result<_, _>>()?;
+        let widest = legend.iter().map(Label::width).max().unwrap_or(0) as u32;
+        let legend_width = (widest + LEGEND_SWATCH as u32 + 36).clamp(110, LEGEND_MAX);
+        let (plot, side) = root
+            .margin(44, 0, 0, 0)
+            .split_horizontally(SIZE.0 - legend_width);
+
+        let Some(((xlo, xhi), (ylo, yhi))) = self.ranges() else {
+            let centre = ((SIZE.0 - legend_width) as i32 / 2, SIZE.1 as i32 / 2);
+            let empty = Label::new("no data yet", centre, 22.0, ink)?;
+            root.draw(&empty.anchored(Anchor::Middle, Anchor::Middle))
+                .map_err(|x| e(&x))?;
+            return root.present().map_err(|x| e(&x));
+        };
         let (xt, xstep) = ticks(xlo, xhi);
-        for &t in &xt {
-            let x = px(t);
-            c.rect(x, y0, x, y1, GRID);
-            let label = tick_label(t, xstep);
-            c.rect(x, y1, x, y1 + 5, BLACK);
-            c.text(x - text_px(&label) / 2, y1 + 10, &label, BLACK);
-        }
         let (yt, ystep) = ticks(ylo, yhi);
-        for &t in &yt {
-            let y = py(t);
-            c.rect(x0, y, x1, y, GRID);
-            let label = tick_label(t, ystep);
-            c.rect(x0 - 5, y, x0, y, BLACK);
-            c.text(x0 - 10 - text_px(&label), y - 7, &label, BLACK);
-        }
+        let mut chart = ChartBuilder::on(&plot)
+            .margin_left(12)
+            .margin_right(18)
+            .margin_bottom(8)
+            .x_label_area_size(62)
+            .y_label_area_size(88)
+            .build_cartesian_2d(xlo..xhi, ylo..yhi)
+            .map_err(|x| e(&x))?;
+        let grid = xt
+            .iter()
+            .map(|&t| vec![(t, ylo), (t, yhi)])
+            .chain(yt.iter().map(|&t| vec![(xlo, t), (xhi, t)]));
+        chart
+            .draw_series(grid.map(|line| PathElement::new(line, GRID)))
+            .map_err(|x| e(&x))?;
 
         for (k, s) in self.series.iter().enumerate() {
-            let colour = PALETTE[k % PALETTE.len()];
-            if let Some(spread) = &s.spread {
-                // A band: for every pixel column between two points, the interpolated range.
-                for (i, w) in s.points.windows(2).enumerate() {
-                    let (a, b) = (w[0], w[1]);
-                    let (da, db) = (spread[i], spread[i + 1]);
-                    if !(a.1.is_finite() && b.1.is_finite()) {
-                        continue;
-                    }
-                    let (xa, xb) = (px(a.0), px(b.0));
-                    for x in xa..=xb.max(xa) {
-                        let t = if xb > xa {
-                            (x - xa) as f64 / (xb - xa) as f64
-                        } else {
-                            0.0
-                        };
-                        let (m, d) = (a.1 + t * (b.1 - a.1), da + t * (db - da));
-                        let (top, bottom) = (py(m + d).max(y0), py(m - d).min(y1));
-                        for y in top..=bottom {
-                            c.blend(x, y, colour, 0.18);
-                        }
-                    }
+            let [r, g, b] = PALETTE[k % PALETTE.len()];
+            let colour = RGBColor(r, g, b);
+            for run in segments(s, (ylo, yhi)) {
+                if s.spread.is_some() && run.len() > 1 {
+                    let band: Vec<(f64, f64)> = run
+                        .iter()
+                        .map(|&(x, y, d)| (x, (y + d).min(yhi)))
+                        .chain(run.iter().rev().map(|&(x, y, d)| (x, (y - d).max(ylo))))
+                        .collect();
+                    chart
+                        .draw_series(std::iter::once(Polygon::new(band, colour.mix(0.18))))
+                        .map_err(|x| e(&x))?;
+                }
+                if let [(x, y, _)] = run[..] {
+                    chart
+                        .draw_series(std::iter::once(Circle::new((x, y), 3, colour.filled())))
+                        .map_err(|x| e(&x))?;
+                } else {
+                    // Segment by segment: plotters joins a thick polyline's segments with
+                    // mitres, which shoot far out of the plot at a noisy curve's sharp turns.
+                    let pieces = run.windows(2).map(|w| {
+                        PathElement::new(
+                            vec![(w[0].0, w[0].1), (w[1].0, w[1].1)],
+                            colour.stroke_width(2),
+                        )
+                    });
+                    chart.draw_series(pieces).map_err(|x| e(&x))?;
                 }
             }
-            let mut last: Option<(i64, i64)> = None;
-            for &(x, y) in &s.points {
-                if !(x.is_finite() && y.is_finite()) {
-                    last = None;
-                    continue;
-                }
-                let p = (px(x), py(y).clamp(y0, y1));
-                match last {
-                    Some(q) => c.line(q, p, Rgb(colour), 2),
-                    None => c.rect(p.0 - 1, p.1 - 1, p.0 + 1, p.1 + 1, Rgb(colour)),
-                }
-                last = Some(p);
-            }
-            let ly = y0 + 8 + k as i64 * 26;
-            let lx = right as i64 + 16;
-            c.rect(lx, ly + 5, lx + LEGEND_SWATCH as i64, ly + 8, Rgb(colour));
-            c.text(lx + LEGEND_SWATCH as i64 + 8, ly, &s.name, BLACK);
         }
-        c.rect(x0, y1, x1, y1 + 1, BLACK);
-        c.rect(x0 - 1, y0, x0, y1, BLACK);
-        c.image
+        for (k, name) in legend.into_iter().enumerate() {
+            let [r, g, b] = PALETTE[k % PALETTE.len()];
+            let y = 14 + 30 * k as i32;
+            side.draw(&PathElement::new(
+                vec![(6, y), (6 + LEGEND_SWATCH, y)],
+                RGBColor(r, g, b).stroke_width(4),
+            ))
+            .map_err(|x| e(&x))?;
+            side.draw(&Label {
+                at: (14 + LEGEND_SWATCH, y),
+                ..name.anchored(Anchor::Start, Anchor::Middle)
+            })
+            .map_err(|x| e(&x))?;
+        }
+
+        // Axes, ticks and their labels, in the root's pixels.
+        let (left, bottom) = chart.backend_coord(&(xlo, ylo));
+        let (right, top) = chart.backend_coord(&(xhi, yhi));
+        let mut marks = vec![
+            PathElement::new(vec![(left, bottom), (right, bottom)], ink.stroke_width(2)),
+            PathElement::new(vec![(left, bottom), (left, top)], ink.stroke_width(2)),
+        ];
+        let mut labels = Vec::new();
+        for &t in &xt {
+            let (x, _) = chart.backend_coord(&(t, ylo));
+            marks.push(PathElement::new(
+                vec![(x, bottom), (x, bottom + 6)],
+                ink.stroke_width(1),
+            ));
+            let label = Label::new(&tick_label(t, xstep), (x, bottom + 9), 19.0, ink)?;
+            labels.push(label.anchored(Anchor::Middle, Anchor::Start));
+        }
+        for &t in &yt {
+            let (_, y) = chart.backend_coord(&(xlo, t));
+            marks.push(PathElement::new(
+                vec![(left - 6, y), (left, y)],
+                ink.stroke_width(1),
+            ));
+            let label = Label::new(&tick_label(t, ystep), (left - 10, y), 19.0, ink)?;
+            labels.push(label.anchored(Anchor::End, Anchor::Middle));
+        }
+        let x_desc = Label::new(&self.x_label, ((left + right) / 2, bottom + 34), 21.0, ink)?;
+        labels.push(x_desc.anchored(Anchor::Middle, Anchor::Start));
+        let y_desc = Label::new(&self.y_label, (left - 84, (top + bottom) / 2), 21.0, ink)?;
+        labels.push(y_desc.upwards().anchored(Anchor::Start, Anchor::Middle));
+        for mark in &marks {
+            root.draw(mark).map_err(|x| e(&x))?;
+        }
+        for label in &labels {
+            root.draw(label).map_err(|x| e(&x))?;
+        }
+        root.present().map_err(|x| e(&x))
     }
 
     /// Draws the chart to `path` atomically (a temporary file renamed over it), so a viewer
     /// never sees half a figure.
-    pub fn save(&self, path: &Path) -> Result<()> {
+    pub fn save(&self, path: &Path) -> Result<(), PlotError> {
         let temporary = path.with_extension(format!("tmp.{}.png", std::process::id()));
-        self.render()
+        let written = self
+            .render()?
             .save(&temporary)
-            .with_context(|| format!("cannot write {}", temporary.display()))?;
-        std::fs::rename(&temporary, path)
-            .with_context(|| format!("cannot write {}", path.display()))?;
-        Ok(())
+            .and_then(|()| std::fs::rename(&temporary, path).map_err(image::ImageError::IoError));
+        written.map_err(|source| {
+            let _ = std::fs::remove_file(&temporary);
+            PlotError::Write {
+                path: path.to_path_buf(),
+                source,
+            }
+        })
     }
+}
+
+/// Where a line of [`caption`] text is anchored.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Align {
+    /// `x` is the text's left end.
+    Left,
+    /// `x` is the text's right end.
+    Right,
+}
+
+/// Writes one line of text into `image` with its top at `y`, `height` pixels high.
+pub fn caption(
+    image: &mut RgbImage,
+    (x, y): (i32, i32),
+    text: &str,
+    height: f32,
+    colour: Rgb<u8>,
+    align: Align,
+) -> Result<(), PlotError> {
+    let (w, h) = image.dimensions();
+    let [r, g, b] = colour.0;
+    let across = match align {
+        Align::Left => Anchor::Start,
+        Align::Right => Anchor::End,
+    };
+    let label =
+        Label::new(text, (x, y), height, RGBColor(r, g, b))?.anchored(across, Anchor::Start);
+    let area = BitMapBackend::with_buffer(image.as_mut(), (w, h)).into_drawing_area();
+    area.draw(&label)
+        .and_then(|()| area.present())
+        .map_err(|x| PlotError::Draw {
+            what: format!("the caption '{text}'"),
+            message: x.to_string(),
+        })
 }
 
 #[cfg(test)]
@@ -355,8 +566,38 @@ mod tests {
         assert_eq!(tick_label(0.0, 10_000.0), "0");
     }
 
-    /// A rising line from the lower left to the upper right: its colour is found near the
-    /// plot's lower-left and upper-right corners, and not in the upper-left one.
+    /// A NaN splits a line in two; points above a fixed range are drawn on its edge.
+    #[test]
+    fn lines_break_at_nan_and_stay_in_range() {
+        let s = Series {
+            name: "s".into(),
+            points: vec![(0.0, 0.5), (1.0, f64::NAN), (2.0, 2.0), (3.0, 0.25)],
+            spread: None,
+        };
+        let runs = segments(&s, (0.0, 1.0));
+        assert_eq!(
+            runs,
+            vec![
+                vec![(0.0, 0.5, 0.0)],
+                vec![(2.0, 1.0, 0.0), (3.0, 0.25, 0.0)]
+            ]
+        );
+    }
+
+    fn count(
+        img: &RgbImage,
+        colour: [u8; 3],
+        xs: std::ops::Range<u32>,
+        ys: std::ops::Range<u32>,
+    ) -> usize {
+        ys.flat_map(|y| xs.clone().map(move |x| (x, y)))
+            .filter(|&(x, y)| img.get_pixel(x, y).0 == colour)
+            .count()
+    }
+
+    /// A rising line from the lower left to the upper right of a plot whose range is its data:
+    /// its colour is found in the plot's lower-left and upper-right quarters and not in the
+    /// upper-left one; the legend names it in dark ink right of the plot.
     #[test]
     fn a_line_is_drawn_where_its_points_are() {
         let chart = Chart {
@@ -370,15 +611,53 @@ mod tests {
             }],
             y_range: Some((0.0, 1.0)),
         };
-        let img = chart.render();
-        let blue = Rgb(PALETTE[0]);
-        let near = |x: u32, y: u32| {
-            (x.saturating_sub(3)..x + 4)
-                .any(|i| (y.saturating_sub(3)..y + 4).any(|j| *img.get_pixel(i, j) == blue))
+        let img = chart.render().unwrap();
+        let blue = PALETTE[0];
+        let (w, h) = SIZE;
+        // The plot spans roughly x 100..w-130, y 40..h-60.
+        assert!(count(&img, blue, 100..300, h / 2..h - 60) > 50);
+        assert!(count(&img, blue, w / 2..w - 130, 40..h / 2) > 50);
+        assert_eq!(count(&img, blue, 100..300, 40..200), 0);
+        let dark = (0..h)
+            .flat_map(|y| (w - 110..w).map(move |x| (x, y)))
+            .filter(|&(x, y)| img.get_pixel(x, y).0.iter().all(|&c| c < 100))
+            .count();
+        assert!(
+            dark > 20,
+            "the legend's text is missing ({dark} dark pixels)"
+        );
+    }
+
+    /// A caption is drawn in its colour, left- or right-aligned, and its glyphs have
+    /// lower-case letters (an "x" is shorter than an "X" of the same size).
+    #[test]
+    fn captions_are_drawn_where_they_are_anchored() {
+        let red = Rgb([200, 0, 0]);
+        let ink = |text: &str, align: Align, x: i32| {
+            let mut img = RgbImage::from_pixel(200, 40, Rgb([255, 255, 255]));
+            caption(&mut img, (x, 4), text, 24.0, red, align).unwrap();
+            let inked: Vec<(u32, u32)> = (0..40)
+                .flat_map(|y| (0..200).map(move |x| (x, y)))
+                .filter(|&(x, y)| {
+                    let p = img.get_pixel(x, y).0;
+                    p[0] > 150 && p[1] < 100
+                })
+                .collect();
+            inked
         };
-        let right = W - (text_px("rising").clamp(80, 360) as u32 + LEGEND_SWATCH + 28);
-        assert!(near(LEFT, H - BOTTOM));
-        assert!(near(right, TOP));
-        assert!(!near(LEFT + 5, TOP + 5));
+        let left = ink("step 12", Align::Left, 10);
+        assert!(!left.is_empty());
+        assert!(left.iter().all(|&(x, _)| (8..120).contains(&x)), "{left:?}");
+        let right = ink("step 12", Align::Right, 190);
+        assert!(!right.is_empty());
+        assert!(
+            right.iter().all(|&(x, _)| (80..=192).contains(&x)),
+            "{right:?}"
+        );
+        let height = |px: &[(u32, u32)]| {
+            let ys = px.iter().map(|p| p.1);
+            ys.clone().max().unwrap() - ys.min().unwrap()
+        };
+        assert!(height(&ink("x", Align::Left, 10)) < height(&ink("X", Align::Left, 10)));
     }
 }
