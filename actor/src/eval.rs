@@ -11,7 +11,8 @@ use anyhow::{Context, Result, bail};
 use candle_core::{Device, Tensor};
 use model::{LstmState, ModelConfig, Policy, SeededInit};
 use proto::rollout::Outcome;
-use proto::run_files::{latest_checkpoint, updates_of};
+use proto::rows::{EvalRow, rounded};
+use proto::run_files::{CsvFile, latest_checkpoint, updates_of};
 use proto::{Action, MapName, STACK_BYTES};
 use serde::Serialize;
 
@@ -331,54 +332,37 @@ impl Evaluation {
         out
     }
 
-    /// The header of `eval.csv` for `map`.
-    pub fn csv_header(map: MapName) -> String {
-        let mut h = "updates,episodes,success_rate,ci_low,ci_high".to_string();
-        for spec in map.targets() {
-            h += &format!(",sr_{}", spec.class.name());
-        }
-        for spec in map.targets() {
-            h += &format!(",v_{}", spec.class.name());
-        }
-        h
-    }
-
     /// This evaluation as a row of `eval.csv`.
-    pub fn csv_row(&self) -> String {
-        let mut r = format!(
-            "{},{},{:.4},{:.4},{:.4}",
-            self.updates, self.episodes, self.success_rate, self.ci95.0, self.ci95.1
-        );
-        for t in &self.targets {
-            r += &format!(",{:.4}", t.success_rate);
+    pub fn csv_row(&self) -> EvalRow {
+        EvalRow {
+            updates: self.updates,
+            episodes: self.episodes,
+            success_rate: rounded(self.success_rate, 4),
+            ci_low: rounded(self.ci95.0, 4),
+            ci_high: rounded(self.ci95.1, 4),
+            target_success: self
+                .targets
+                .iter()
+                .map(|t| rounded(t.success_rate, 4))
+                .collect(),
+            goal_state_values: self
+                .targets
+                .iter()
+                .map(|t| t.goal_state_value.map(|v| rounded(v, 5)))
+                .collect(),
         }
-        for t in &self.targets {
-            r += &t
-                .goal_state_value
-                .map_or(",".to_string(), |v| format!(",{v:.5}"));
-        }
-        r
     }
 }
 
 /// Appends `evaluation` to the run's `eval.csv`, creating it with its header, or first giving
 /// an older file the columns it lacks.
 pub fn record(run_dir: &Path, map: MapName, evaluation: &Evaluation) -> Result<()> {
-    use std::io::Write;
     let path = run_dir.join(proto::run_files::EVAL_CSV);
-    let fresh = !path.exists();
-    if !fresh && proto::run_files::upgrade_csv_columns(&path, &Evaluation::csv_header(map))? {
+    let header = EvalRow::header(map);
+    if path.exists() && proto::run_files::upgrade_csv_columns(&path, &header)? {
         tracing::info!("{}: added the columns of this version", path.display());
     }
-    let mut file = std::fs::OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(&path)
-        .with_context(|| format!("cannot open {}", path.display()))?;
-    if fresh {
-        writeln!(file, "{}", Evaluation::csv_header(map))?;
-    }
-    writeln!(file, "{}", evaluation.csv_row())?;
+    CsvFile::open(&path, &header)?.append_rows(&[evaluation.csv_row()])?;
     Ok(())
 }
 
@@ -393,17 +377,16 @@ pub fn values_or_warn(policy: &Policy, run_dir: &Path, map: MapName) -> Vec<Opti
 
 /// The update counts already in the run's `eval.csv`.
 pub fn recorded_updates(run_dir: &Path) -> Result<Vec<u64>> {
+    #[derive(serde::Deserialize)]
+    struct Updates {
+        updates: u64,
+    }
     let path = run_dir.join(proto::run_files::EVAL_CSV);
     if !path.exists() {
         return Ok(Vec::new());
     }
-    let text = std::fs::read_to_string(&path)
-        .with_context(|| format!("cannot read {}", path.display()))?;
-    Ok(text
-        .lines()
-        .skip(1)
-        .filter_map(|l| l.split(',').next()?.parse().ok())
-        .collect())
+    let rows: Vec<Updates> = proto::rows::read(&path)?;
+    Ok(rows.into_iter().map(|r| r.updates).collect())
 }
 
 /// Evaluates, oldest first, every checkpoint of the run that `eval.csv` does not hold yet
@@ -479,17 +462,10 @@ mod tests {
             ("Skull", "hard")
         );
         assert_eq!((t[3].episodes, t[3].ci95), (0, (0.0, 1.0)));
-        assert_eq!(
-            Evaluation::csv_header(MapName::Studio2N2H),
-            "updates,episodes,success_rate,ci_low,ci_high,sr_Card,sr_Armor,sr_Skull,sr_Bonus,\
-             v_Card,v_Armor,v_Skull,v_Bonus"
-        );
-        assert!(e.csv_row().starts_with("7,4,0.5000,"), "{}", e.csv_row());
-        assert!(
-            e.csv_row().ends_with(",0.0000,0.50000,,-0.25000,"),
-            "{}",
-            e.csv_row()
-        );
+        let row = e.csv_row();
+        assert_eq!((row.updates, row.episodes, row.success_rate), (7, 4, 0.5));
+        assert_eq!(row.target_success, [0.5, 0.0, 1.0, 0.0]);
+        assert_eq!(row.goal_state_values, [Some(0.5), None, Some(-0.25), None]);
         assert_eq!(t[2].goal_state_value, Some(-0.25));
     }
 
@@ -514,12 +490,12 @@ mod tests {
         record(&dir, map, &e).unwrap();
         let text = std::fs::read_to_string(&path).unwrap();
         let lines: Vec<&str> = text.lines().collect();
-        assert_eq!(lines[0], Evaluation::csv_header(map));
+        assert_eq!(lines[0], EvalRow::header(map));
         assert_eq!(
             lines[1],
             "2500,500,0.0100,0.0040,0.0230,0.0400,0.0000,0.0000,0.0000,,,,"
         );
-        assert!(lines[2].starts_with("5000,1,1.0000,") && lines[2].ends_with(",0.25000,,,"));
+        assert!(lines[2].starts_with("5000,1,1.0,") && lines[2].ends_with(",0.25,,,"));
         assert_eq!(recorded_updates(&dir).unwrap(), [2500, 5000]);
 
         std::fs::write(&path, "updates,episodes,mood\n1,1,good\n").unwrap();

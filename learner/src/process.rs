@@ -18,6 +18,7 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use proto::rollout::{Outcome, Rollout};
+use proto::rows::{LearnerRow, header, rounded};
 use proto::run_files::{CsvFile, LEARNER_CSV, LEARNER_JSON, checkpoint_path, list_checkpoints};
 use proto::sampling_client::DaemonClient;
 use proto::usage::Refusals;
@@ -67,13 +68,6 @@ pub struct LearnerOptions {
     pub device: DeviceKind,
 }
 
-/// The columns of `learner.csv`. `entropy` is the policy's entropy summed over an episode's
-/// steps (mean per update); `entropy_per_step` is the mean per agent step, at most ln 3 =
-/// 1.0986 nats, where a policy that has learned nothing stays.
-pub const CSV_HEADER: &str = "unix_time,updates,episodes,weights_version,episodes_per_s,\
-                              env_steps_per_s,loss_total,loss_policy,loss_value,entropy,\
-                              entropy_per_step,loss_supcon,grad_norm,policy_lag_mean,\
-                              policy_lag_max,training_success,supcon_share,update_ms";
 const REPORT_EVERY: Duration = Duration::from_secs(5);
 const SUPCON_TIMEOUT: Duration = Duration::from_secs(2);
 /// The shortest time between two weight broadcasts of a GPU learner.
@@ -256,7 +250,7 @@ fn write_checkpoint(
 fn open_csv(path: &Path, resume: bool) -> Result<CsvFile> {
     let fresh = !resume || !path.exists();
     if !fresh
-        && proto::run_files::upgrade_csv_columns(path, CSV_HEADER)
+        && proto::run_files::upgrade_csv_columns(path, &header::<LearnerRow>())
             .context("cannot continue learner.csv")?
     {
         info!("{}: added the columns of this version", path.display());
@@ -264,7 +258,7 @@ fn open_csv(path: &Path, resume: bool) -> Result<CsvFile> {
     if fresh {
         File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
     }
-    Ok(CsvFile::open(path, CSV_HEADER)?)
+    Ok(CsvFile::open(path, &header::<LearnerRow>())?)
 }
 
 /// The learner's iceoryx2 ports, opened together (the node last, so it outlives them).
@@ -548,35 +542,33 @@ pub fn run(options: LearnerOptions) -> Result<Stopped> {
 fn report(csv: &mut CsvFile, c: &Counters, i: &Interval, seconds: f64) -> Result<()> {
     let steps = i.supcon_steps.max(1) as f64;
     let n = i.updates.max(1) as f64;
-    let supcon = if i.supcon > 0 {
-        format!("{:.5}", i.stats.supcon.unwrap_or(0.0) / i.supcon as f64)
-    } else {
-        String::new()
-    };
+    let supcon = (i.supcon > 0).then(|| i.stats.supcon.unwrap_or(0.0) / i.supcon as f64);
     let now = SystemTime::now()
         .duration_since(UNIX_EPOCH)
         .unwrap_or_default()
         .as_secs_f64();
-    let row = format!(
-        "{now:.3},{},{},{},{:.3},{:.1},{:.5},{:.5},{:.5},{:.5},{:.5},{supcon},{:.4},{:.2},{},{:.4},{:.3},{:.2}\n",
-        c.updates,
-        c.episodes,
-        c.weights_version,
-        i.updates as f64 / seconds,
-        i.steps as f64 / seconds,
-        i.stats.total / steps,
-        i.stats.policy / steps,
-        i.stats.value / steps,
-        i.stats.entropy / steps,
-        i.stats.entropy / i.steps.max(1) as f64,
-        i.stats.grad_norm / steps,
-        i.lag_sum as f64 / n,
-        i.lag_max,
-        i.successes as f64 / n,
-        i.supcon as f64 / steps,
-        1e3 * i.update_s / steps,
-    );
-    csv.append(&row)?;
+    let row = LearnerRow {
+        unix_time: rounded(now, 3),
+        updates: c.updates,
+        episodes: c.episodes,
+        weights_version: c.weights_version,
+        episodes_per_s: rounded(i.updates as f64 / seconds, 3),
+        env_steps_per_s: rounded(i.steps as f64 / seconds, 1),
+        loss_total: rounded(i.stats.total / steps, 5),
+        loss_policy: rounded(i.stats.policy / steps, 5),
+        loss_value: rounded(i.stats.value / steps, 5),
+        entropy: rounded(i.stats.entropy / steps, 5),
+        entropy_per_step: Some(rounded(i.stats.entropy / i.steps.max(1) as f64, 5)),
+        loss_supcon: supcon.map(|s| rounded(s, 5)),
+        grad_norm: rounded(i.stats.grad_norm / steps, 4),
+        policy_lag_mean: rounded(i.lag_sum as f64 / n, 2),
+        policy_lag_max: i.lag_max,
+        training_success: rounded(i.successes as f64 / n, 4),
+        supcon_share: Some(rounded(i.supcon as f64 / steps, 3)),
+        update_ms: Some(rounded(1e3 * i.update_s / steps, 2)),
+    };
+    csv.append_rows(&[row])?;
+    let supcon = supcon.map_or("off".to_string(), |s| format!("{s:.5}"));
     info!(
         "{} updates · {:.1} updates/s · {:.0} env steps/s · loss {:.3} (supcon {}) · entropy \
          {:.3} nats/step · grad norm {:.2} · policy lag {:.1} (max {}) · training success \
@@ -585,7 +577,7 @@ fn report(csv: &mut CsvFile, c: &Counters, i: &Interval, seconds: f64) -> Result
         i.updates as f64 / seconds,
         i.steps as f64 / seconds,
         i.stats.total / steps,
-        if supcon.is_empty() { "off" } else { &supcon },
+        supcon,
         i.stats.entropy / i.steps.max(1) as f64,
         i.stats.grad_norm / steps,
         i.lag_sum as f64 / n,

@@ -21,6 +21,7 @@ pub mod maps;
 pub mod methods;
 pub mod querying;
 pub mod rollout;
+pub mod rows;
 pub mod run_files;
 pub mod sampling;
 pub mod sampling_client;

@@ -19,9 +19,6 @@ pub const LEARNER_CSV: &str = "learner.csv";
 pub const DAEMON_JSON: &str = "storage-daemon.json";
 /// The storage daemon's metrics, a row per target per report.
 pub const STORAGE_CSV: &str = "storage.csv";
-/// The columns of `storage.csv`.
-pub const STORAGE_CSV_HEADER: &str = "unix_time,learner_updates,goal_states,target,name,stored,\
-    storage_share,sampling_ratio,querying_ratio,richness,success_rate,focused";
 /// The evaluations of the run's checkpoints (written by `actor eval`).
 pub const EVAL_CSV: &str = "eval.csv";
 /// The goal storage on disk (written by the daemon).
@@ -75,21 +72,30 @@ impl CsvFile {
             .len()
             == 0
         {
-            csv.append(&format!("{header}\n"))?;
+            csv.append(format!("{header}\n").as_bytes())?;
         }
         Ok(csv)
     }
 
-    /// Appends `rows` (complete lines, each ending in a newline), all of them or none.
-    pub fn append(&mut self, rows: &str) -> std::io::Result<()> {
+    /// Appends `rows` (serialised by [`crate::rows::lines`]), all of them or none.
+    pub fn append_rows<R: serde::Serialize>(&mut self, rows: &[R]) -> std::io::Result<()> {
+        let bytes = crate::rows::lines(rows).map_err(|e| {
+            let message = format!("cannot write a row of {}: {e}", self.path.display());
+            std::io::Error::new(std::io::ErrorKind::InvalidData, message)
+        })?;
+        self.append(&bytes)
+    }
+
+    /// Appends complete lines, all of them or none.
+    fn append(&mut self, lines: &[u8]) -> std::io::Result<()> {
         use std::io::Write;
-        debug_assert!(rows.ends_with('\n'), "whole lines only");
+        debug_assert!(lines.ends_with(b"\n"), "whole lines only");
         let before = self
             .file
             .metadata()
             .map_err(|e| named("read", &self.path, e))?
             .len();
-        if let Err(e) = self.file.write_all(rows.as_bytes()) {
+        if let Err(e) = self.file.write_all(lines) {
             // What reached the file of these rows is cut off again.
             let _ = self.file.set_len(before);
             return Err(named("write", &self.path, e));
@@ -182,7 +188,7 @@ mod tests {
                 .unwrap(),
             path: PathBuf::from("/dev/full"),
         };
-        let e = csv.append("1,2\n").unwrap_err();
+        let e = csv.append_rows(&[(1, 2)]).unwrap_err();
         assert_eq!(e.kind(), std::io::ErrorKind::StorageFull);
         assert!(e.to_string().starts_with("cannot write /dev/full: "), "{e}");
     }
@@ -193,11 +199,11 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("x.csv");
         let mut csv = CsvFile::open(&path, "a,b").unwrap();
-        csv.append("1,2\n3,4\n").unwrap();
+        csv.append_rows(&[(1, 2), (3, 4)]).unwrap();
         drop(csv);
         CsvFile::open(&path, "a,b")
             .unwrap()
-            .append("5,6\n")
+            .append_rows(&[(5, 6)])
             .unwrap();
         assert_eq!(
             std::fs::read_to_string(&path).unwrap(),
@@ -270,36 +276,46 @@ pub fn upgrade_csv_columns(path: &Path, header: &str) -> Result<bool, CsvUpgrade
         path: path.to_path_buf(),
         source,
     };
-    let text = std::fs::read_to_string(path).map_err(io)?;
-    let mut lines = text.lines();
-    let old: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
-    if old.join(",") == header {
+    let csv_io = |e: csv::Error| io(std::io::Error::other(e));
+    let mut reader = csv::ReaderBuilder::new()
+        .flexible(true)
+        .from_path(path)
+        .map_err(csv_io)?;
+    let old: Vec<String> = reader
+        .headers()
+        .map_err(csv_io)?
+        .iter()
+        .map(str::to_string)
+        .collect();
+    let new: Vec<&str> = header.split(',').collect();
+    if old == new {
         return Ok(false);
     }
-    let new: Vec<&str> = header.split(',').collect();
-    if let Some(foreign) = old.iter().find(|c| !new.contains(c)) {
+    if let Some(foreign) = old.iter().find(|c| !new.contains(&c.as_str())) {
         return Err(CsvUpgradeError::Foreign {
             path: path.to_path_buf(),
-            column: foreign.to_string(),
+            column: foreign.clone(),
         });
     }
-    let mut out = format!("{header}\n");
-    for line in lines.filter(|l| !l.is_empty()) {
-        let cells: Vec<&str> = line.split(',').collect();
-        let row: Vec<&str> = new
-            .iter()
-            .map(|c| {
-                old.iter()
-                    .position(|o| o == c)
-                    .and_then(|i| cells.get(i).copied())
-                    .unwrap_or("")
-            })
-            .collect();
-        out += &(row.join(",") + "\n");
-    }
     let temporary = path.with_extension("csv.upgrade");
-    std::fs::write(&temporary, out)
+    let mut writer = csv::Writer::from_path(&temporary).map_err(csv_io)?;
+    writer.write_record(&new).map_err(csv_io)?;
+    for record in reader.records() {
+        let record = record.map_err(csv_io)?;
+        let row = new.iter().map(|c| {
+            old.iter()
+                .position(|o| o == c)
+                .and_then(|i| record.get(i))
+                .unwrap_or("")
+        });
+        writer.write_record(row).map_err(csv_io)?;
+    }
+    writer
+        .flush()
         .and_then(|()| std::fs::rename(&temporary, path))
-        .map_err(io)?;
+        .map_err(|e| {
+            let _ = std::fs::remove_file(&temporary);
+            io(e)
+        })?;
     Ok(true)
 }

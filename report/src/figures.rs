@@ -18,22 +18,36 @@ pub struct Table {
 }
 
 impl Table {
-    /// Reads a CSV file (a header line, then rows; a last line cut short by a writer that is
-    /// still running is skipped).
+    /// Reads a CSV file by column name (a last row cut short by a writer that is still
+    /// running is left out).
     pub fn read(path: &Path) -> Result<Table> {
-        let text = std::fs::read_to_string(path)
-            .with_context(|| format!("cannot read {}", path.display()))?;
-        let mut lines = text.lines();
-        let header: Vec<String> = lines
-            .next()
-            .with_context(|| format!("{} is empty", path.display()))?
-            .split(',')
+        let cannot = || format!("cannot read {}", path.display());
+        let mut reader = csv::ReaderBuilder::new()
+            .flexible(true)
+            .from_path(path)
+            .with_context(cannot)?;
+        let header: Vec<String> = reader
+            .headers()
+            .with_context(cannot)?
+            .iter()
             .map(str::to_string)
             .collect();
-        let rows = lines
-            .map(|l| l.split(',').map(str::to_string).collect::<Vec<_>>())
-            .filter(|r| r.len() == header.len())
-            .collect();
+        if header.iter().all(String::is_empty) {
+            bail!("{} is empty", path.display());
+        }
+        let mut rows: Vec<Vec<String>> = Vec::new();
+        for record in reader.records() {
+            rows.push(
+                record
+                    .with_context(cannot)?
+                    .iter()
+                    .map(str::to_string)
+                    .collect(),
+            );
+        }
+        if rows.last().is_some_and(|r| r.len() != header.len()) {
+            rows.pop();
+        }
         Ok(Table { header, rows })
     }
 
@@ -273,7 +287,7 @@ pub fn storage_figures(run_dir: &Path, plots: &Path) -> Result<Vec<PathBuf>> {
 
 #[cfg(test)]
 mod tests {
-    use proto::run_files::STORAGE_CSV_HEADER;
+    use proto::rows::{StorageRow, header};
 
     use super::*;
 
@@ -285,7 +299,7 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("lsa-figures-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
-        let header = STORAGE_CSV_HEADER;
+        let header = header::<StorageRow>();
         let rows = [
             "1.0,0,10,0,Card,6,0.6,0.5,0.5,2.0,0.1,none",
             "1.0,0,10,1,Skull,4,0.4,0.5,0.5,2.0,0.0,none",

@@ -20,7 +20,8 @@ use proto::episode::EpisodeResult;
 use proto::goal::GoalState;
 use proto::querying::QueryingDistribution;
 use proto::rollout::Outcome;
-use proto::run_files::{CsvFile, DAEMON_JSON, STORAGE_CSV, STORAGE_CSV_HEADER};
+use proto::rows::{StorageRow, header, rounded};
+use proto::run_files::{CsvFile, DAEMON_JSON, STORAGE_CSV};
 use proto::sampling::{MAX_SUPCON_BATCH, SamplingRequest, SamplingResponse};
 use proto::usage::Refusals;
 use proto::{MAX_TARGETS, PROTOCOL_VERSION, ServiceNames, Versioned, run_config};
@@ -436,18 +437,18 @@ fn distribution(state: &State, revision: u64, run_id: u64) -> QueryingDistributi
 }
 
 fn open_csv(path: &Path) -> Result<CsvFile> {
+    let columns = header::<StorageRow>();
     let fresh = !path.exists() || std::fs::metadata(path)?.len() == 0;
     if !fresh {
         let text = std::fs::read_to_string(path)?;
-        let header = text.lines().next().unwrap_or_default();
-        if header != STORAGE_CSV_HEADER {
+        if text.lines().next().unwrap_or_default() != columns {
             bail!(
                 "{} has another header than this daemon writes; move it away to start a new one",
                 path.display()
             );
         }
     }
-    Ok(CsvFile::open(path, STORAGE_CSV_HEADER)?)
+    Ok(CsvFile::open(path, &columns)?)
 }
 
 fn report(state: &State, csv: &mut CsvFile, batches_per_second: f64) -> Result<()> {
@@ -459,26 +460,24 @@ fn report(state: &State, csv: &mut CsvFile, batches_per_second: f64) -> Result<(
     let focus = state.focus().map_or("none", |f| targets[f].class.name());
     let rows = state.report();
     // One report's rows go to the file together, or none of them.
-    let mut lines = String::new();
-    for row in &rows {
-        use std::fmt::Write as _;
-        writeln!(
-            lines,
-            "{now:.3},{},{},{},{},{},{:.6},{:.6},{:.6},{:.4},{:.4},{focus}",
-            state.learner_updates(),
-            state.storage().len(),
-            row.target,
-            targets[row.target].class.name(),
-            row.stored,
-            row.storage_share,
-            row.sampling_ratio,
-            row.querying_ratio,
-            row.richness,
-            row.success_rate,
-        )
-        .expect("writing to a String");
-    }
-    csv.append(&lines)?;
+    let lines: Vec<StorageRow> = rows
+        .iter()
+        .map(|row| StorageRow {
+            unix_time: rounded(now, 3),
+            learner_updates: state.learner_updates(),
+            goal_states: state.storage().len() as u64,
+            target: row.target,
+            name: targets[row.target].class.name().to_string(),
+            stored: row.stored as u64,
+            storage_share: rounded(row.storage_share, 6),
+            sampling_ratio: rounded(row.sampling_ratio, 6),
+            querying_ratio: rounded(row.querying_ratio, 6),
+            richness: rounded(row.richness, 4),
+            success_rate: rounded(row.success_rate, 4),
+            focused: focus.to_string(),
+        })
+        .collect();
+    csv.append_rows(&lines)?;
     let per_target = rows
         .iter()
         .map(|r| {

@@ -228,22 +228,24 @@ pub fn run_script(args: &[&str]) -> Output {
         .expect("start run.sh")
 }
 
-/// The rows of the CSV file `path` after its header, split at commas (none if it is missing).
+/// The rows of the CSV file `path` after its header, as strings (none if it is missing).
 pub fn csv_rows(path: &Path) -> Vec<Vec<String>> {
-    std::fs::read_to_string(path)
-        .unwrap_or_default()
-        .lines()
-        .skip(1)
-        .map(|l| l.split(',').map(str::to_string).collect())
+    let Ok(mut reader) = csv::ReaderBuilder::new().flexible(true).from_path(path) else {
+        return Vec::new();
+    };
+    reader
+        .records()
+        .map(|r| r.expect("a CSV row").iter().map(str::to_string).collect())
         .collect()
 }
 
 /// The index of column `name` in the CSV file `path`.
 pub fn csv_column(path: &Path, name: &str) -> usize {
-    let text = std::fs::read_to_string(path).unwrap_or_default();
-    let header = text.lines().next().unwrap_or_default();
+    let mut reader = csv::Reader::from_path(path)
+        .unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
+    let header = reader.headers().expect("a CSV header").clone();
     header
-        .split(',')
+        .iter()
         .position(|c| c == name)
-        .unwrap_or_else(|| panic!("no column {name} in {}: {header}", path.display()))
+        .unwrap_or_else(|| panic!("no column {name} in {}: {header:?}", path.display()))
 }

@@ -8,6 +8,7 @@ use candle_core::Device;
 use iceoryx2::prelude::*;
 use model::{ModelConfig, Policy, SeededInit};
 use proto::rollout::{Rollout, RolloutHeader};
+use proto::rows::LearnerRow;
 use proto::run_files::{checkpoint_path, list_checkpoints};
 use proto::weights::WeightsHeader;
 use proto::{PROTOCOL_VERSION, STACK_BYTES, ServiceNames, run_config};
@@ -190,7 +191,7 @@ fn the_learner_trains_on_rollouts_publishes_what_it_holds_and_resumes() {
 
     // A learner.csv of the version before `entropy_per_step` gains the column, empty in its
     // rows, when the run is resumed.
-    let old_header = learner::process::CSV_HEADER.replace("entropy_per_step,", "");
+    let old_header = proto::rows::header::<LearnerRow>().replace("entropy_per_step,", "");
     let old_row = "1.0,6,6,7,1.0,20.0,1.0,1.0,1.0,3.0,,10.0,0.5,1,0.0,0.0,50.0";
     std::fs::write(
         dir.join("learner.csv"),
@@ -212,7 +213,7 @@ fn the_learner_trains_on_rollouts_publishes_what_it_holds_and_resumes() {
     assert_eq!(checkpoint_weights(&checkpoint_path(&dir, 9)).1.updates, 9);
     let csv = std::fs::read_to_string(dir.join("learner.csv")).unwrap();
     let lines: Vec<&str> = csv.lines().collect();
-    assert_eq!(lines[0], learner::process::CSV_HEADER);
+    assert_eq!(lines[0], proto::rows::header::<LearnerRow>());
     assert_eq!(
         lines[1],
         "1.0,6,6,7,1.0,20.0,1.0,1.0,1.0,3.0,,,10.0,0.5,1,0.0,0.0,50.0"

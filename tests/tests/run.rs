@@ -4,8 +4,9 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Duration;
 
+use proto::rows::LearnerRow;
 use tests::{
-    Process, Scratch, assert_one_line_error, bin_dir, binary, csv_column, csv_rows, run_script,
+    Process, Scratch, assert_one_line_error, bin_dir, binary, csv_rows, run_script,
     run_script_path, unique_prefix, wait_for,
 };
 
@@ -76,20 +77,14 @@ fn a_short_run_learns_fills_the_storage_evaluates_and_stops_at_its_budget() {
 
     // The learner reached its budget, the actors acted with ever newer weights (the lag stays
     // far below the version), the storage passed its warm-up.
-    let learner = csv_rows(&dir.join("learner.csv"));
+    let learner: Vec<LearnerRow> = proto::rows::read(&dir.join("learner.csv")).unwrap();
     let last = learner.last().expect("learner.csv rows");
-    let updates: u64 = last[1].parse().unwrap();
-    let version: u64 = last[3].parse().unwrap();
-    let lag_max: u64 = last[csv_column(&dir.join("learner.csv"), "policy_lag_max")]
-        .parse()
-        .unwrap();
+    let (updates, version, lag_max) = (last.updates, last.weights_version, last.policy_lag_max);
     assert!(updates >= 150, "{last:?}");
     assert!(lag_max < version / 2, "lag {lag_max} at version {version}");
     // Per step, the entropy of a policy over 3 actions is at most ln 3 (a young policy is
     // near it).
-    let entropy: f64 = last[csv_column(&dir.join("learner.csv"), "entropy_per_step")]
-        .parse()
-        .unwrap();
+    let entropy = last.entropy_per_step.expect("entropy per step");
     assert!(
         entropy > 0.5 && entropy <= 3f64.ln() + 1e-6,
         "entropy {entropy}"
@@ -269,9 +264,9 @@ impl Background {
     }
 
     fn updates(&self) -> u64 {
-        csv_rows(&self.dir.join("learner.csv"))
-            .last()
-            .and_then(|r| r[1].parse::<u64>().ok())
+        proto::rows::read::<LearnerRow>(&self.dir.join("learner.csv"))
+            .ok()
+            .and_then(|rows| rows.last().map(|r| r.updates))
             .unwrap_or(0)
     }
 
