@@ -7,9 +7,9 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use candle_core::{Device, Tensor};
-use model::{LstmState, ModelConfig, Policy, SeededInit};
+use model::{LstmState, Policy};
 use proto::rollout::Outcome;
 use proto::rows::{EvalRow, rounded};
 use proto::run_files::{CsvFile, latest_checkpoint, updates_of};
@@ -63,20 +63,6 @@ pub struct Evaluation {
     pub targets: Vec<TargetScore>,
 }
 
-/// The map a checkpoint was trained on, from its metadata.
-pub fn checkpoint_map(path: &Path) -> Result<MapName> {
-    let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let (_, meta) = safetensors::SafeTensors::read_metadata(&bytes)
-        .map_err(|e| anyhow::anyhow!("{} is not a checkpoint: {e}", path.display()))?;
-    let map = meta
-        .metadata()
-        .as_ref()
-        .and_then(|m| m.get("map"))
-        .with_context(|| format!("{} names no map", path.display()))?;
-    map.parse()
-        .map_err(|e: proto::maps::UnknownMap| anyhow::anyhow!("{}: {e}", path.display()))
-}
-
 /// Finds the checkpoint to evaluate: `PATH`, or the run's newest with `latest`.
 pub fn resolve_checkpoint(run_dir: &Path, which: &str) -> Result<PathBuf> {
     if which != "latest" {
@@ -99,16 +85,12 @@ pub fn resolve_checkpoint(run_dir: &Path, which: &str) -> Result<PathBuf> {
     }
 }
 
-/// Loads the policy of a checkpoint for acting.
+/// Loads the policy of a checkpoint for acting, with its map and the updates behind it (from
+/// its name, as the evaluator counts them, or else from the file).
 pub fn load_policy(path: &Path) -> Result<(Policy, MapName, u64)> {
-    let map = checkpoint_map(path)?;
-    let policy = Policy::new(
-        &ModelConfig::paper(map.targets().len()),
-        SeededInit::inference_builder(0, &Device::Cpu),
-    )?;
-    let counters = model::checkpoint::load_weights(path, &policy, map.as_str())?;
-    let updates = updates_of(path).unwrap_or(counters.updates);
-    Ok((policy, map, updates))
+    let trained = model::checkpoint::load_policy(path, &Device::Cpu)?;
+    let updates = updates_of(path).unwrap_or(trained.counters.updates);
+    Ok((trained.policy, trained.map, updates))
 }
 
 /// Plays `episodes` greedy episodes of `map` with `policy`; returns (instruction, success) of
@@ -442,6 +424,8 @@ pub fn evaluate_all(
 
 #[cfg(test)]
 mod tests {
+    use model::{ModelConfig, SeededInit};
+
     use super::*;
 
     /// Four results on Studio-2N2H: Card 1 of 2, Skull 1 of 1, Armor 0 of 1 → 2 of 4 overall;

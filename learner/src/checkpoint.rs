@@ -247,6 +247,48 @@ mod tests {
         assert_eq!(resumed.optimizer, original.optimizer);
     }
 
+    /// The evaluator's way in: the map comes from the file, the network is built for it and
+    /// holds the saved weights; a file naming a map this version does not know is one line.
+    #[test]
+    fn a_policy_loads_with_the_map_it_names() {
+        let dir = Dir::new("load-policy");
+        let path = dir.0.join("learner.safetensors");
+        let trainer = trained(8, 2);
+        let counters = Counters {
+            updates: 2,
+            episodes: 2,
+            weights_version: 2,
+        };
+        save(
+            &path,
+            &trainer.policy,
+            &trainer.optimizer,
+            &counters,
+            "studio",
+        )
+        .unwrap();
+        let loaded = model::checkpoint::load_policy(&path, &Device::Cpu).unwrap();
+        assert_eq!(loaded.map, proto::MapName::Studio);
+        assert_eq!(loaded.counters, counters);
+        assert_eq!(
+            loaded.policy.export_flat().unwrap(),
+            trainer.policy.export_flat().unwrap()
+        );
+
+        save(
+            &path,
+            &trainer.policy,
+            &trainer.optimizer,
+            &counters,
+            "atlantis",
+        )
+        .unwrap();
+        let err = model::checkpoint::load_policy(&path, &Device::Cpu)
+            .err()
+            .expect("an unknown map is refused");
+        one_line(&err, &path, "atlantis");
+    }
+
     /// As a process prints it: the error and its causes.
     fn one_line(err: &CheckpointError, path: &Path, needle: &str) {
         let mut text = err.to_string();

@@ -2,15 +2,19 @@
 //! metadata carries `format`, `map`, the counters and `crc32`, the CRC-32 of every tensor's
 //! name and bytes in name order (a flipped byte anywhere is refused rather than used). The
 //! learner writes checkpoints and reads its optimiser state from them too (`learner::checkpoint`);
-//! the evaluator reads only the network, through [`load_weights`].
+//! the evaluator reads only the network, through [`load_policy`] (the map from the file, then
+//! a network of that map's shape) or [`load_weights`] (into a network it has).
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 use safetensors::tensor::{Dtype, SafeTensors};
 
-use crate::Policy;
+use candle_core::Device;
+use proto::MapName;
+
 use crate::tensor_ops::overwrite;
+use crate::{ModelConfig, Policy, SeededInit};
 
 /// The `format` metadata value of this layout.
 pub const FORMAT: &str = "lsa-learner-2";
@@ -83,6 +87,14 @@ pub enum CheckpointError {
         /// The shape in the file.
         found: Vec<usize>,
     },
+    /// The network the checkpoint's map needs could not be built.
+    #[error("checkpoint {}: cannot build its network: {source}", path.display())]
+    Network {
+        /// The checkpoint file.
+        path: PathBuf,
+        /// What candle said.
+        source: candle_core::Error,
+    },
 }
 
 /// A checkpoint file read and checked: its format, its checksum and its map.
@@ -104,6 +116,21 @@ impl<'a> Checkpoint<'a> {
     /// Parses `bytes`, read from `path`, as a checkpoint for `map`: a known format, a checksum
     /// that matches (files of the format before checksums have none), the same map.
     pub fn parse(path: &'a Path, bytes: &'a [u8], map: &str) -> Result<Self, CheckpointError> {
+        let checkpoint = Self::read(path, bytes)?;
+        let found_map = checkpoint.field("map")?;
+        if found_map != map {
+            return Err(CheckpointError::WrongMap {
+                path: path.to_path_buf(),
+                expected: map.to_string(),
+                found: found_map.to_string(),
+            });
+        }
+        Ok(checkpoint)
+    }
+
+    /// Parses `bytes`, read from `path`, as a checkpoint of whichever map: a known format and a
+    /// checksum that matches.
+    fn read(path: &'a Path, bytes: &'a [u8]) -> Result<Self, CheckpointError> {
         let corrupt = |reason: String| CheckpointError::Corrupt {
             path: path.to_path_buf(),
             reason,
@@ -133,15 +160,14 @@ impl<'a> Checkpoint<'a> {
         } else if format != FORMAT_WITHOUT_CHECKSUM {
             return Err(corrupt(format!("format {format}, expected {FORMAT}")));
         }
-        let found_map = checkpoint.field("map")?;
-        if found_map != map {
-            return Err(CheckpointError::WrongMap {
-                path: path.to_path_buf(),
-                expected: map.to_string(),
-                found: found_map.to_string(),
-            });
-        }
         Ok(checkpoint)
+    }
+
+    /// The map the checkpoint was trained on.
+    pub fn map(&self) -> Result<MapName, CheckpointError> {
+        let name = self.field("map")?;
+        name.parse()
+            .map_err(|e: proto::maps::UnknownMap| self.corrupt(e.to_string()))
     }
 
     /// An error saying the file is corrupt for `reason`.
@@ -234,4 +260,37 @@ pub fn load_weights(path: &Path, policy: &Policy, map: &str) -> Result<Counters,
     let params = checkpoint.params_for(policy)?;
     checkpoint.overwrite(policy, &params)?;
     Ok(counters)
+}
+
+/// A checkpoint's network for acting, with what the file says about it.
+pub struct Trained {
+    /// The network, of the paper's shape for `map`, on the device it was asked for.
+    pub policy: Policy,
+    /// The map it was trained on.
+    pub map: MapName,
+    /// The learner's counters when it was written.
+    pub counters: Counters,
+}
+
+/// Reads the checkpoint at `path` once: its map, a network of that map's shape on `device`,
+/// and the network's weights.
+pub fn load_policy(path: &Path, device: &Device) -> Result<Trained, CheckpointError> {
+    let bytes = read_bytes(path)?;
+    let checkpoint = Checkpoint::read(path, &bytes)?;
+    let map = checkpoint.map()?;
+    let policy = Policy::new(
+        &ModelConfig::paper(map.targets().len()),
+        SeededInit::inference_builder(0, device),
+    )
+    .map_err(|source| CheckpointError::Network {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let params = checkpoint.params_for(&policy)?;
+    checkpoint.overwrite(&policy, &params)?;
+    Ok(Trained {
+        counters: checkpoint.counters()?,
+        policy,
+        map,
+    })
 }
