@@ -267,7 +267,7 @@ pub fn run(cli: Cli) -> Result<()> {
             if !args.run_dir.is_dir() {
                 anyhow::bail!("no run directory {}", args.run_dir.display());
             }
-            let stop = crate::signals::stop_requested();
+            let stop = crate::signals::stop_requested()?;
             let made = eval::evaluate_all(
                 &args.run_dir,
                 args.episodes(),

@@ -6,8 +6,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result, bail};
-
+use crate::error::{ReportError, io};
 use crate::plot::{Chart, Series};
 use proto::run_files::{EVAL_CSV, LEARNER_CSV, PLOTS_DIR, STORAGE_CSV};
 
@@ -20,26 +19,31 @@ pub struct Table {
 impl Table {
     /// Reads a CSV file by column name (a last row cut short by a writer that is still
     /// running is left out).
-    pub fn read(path: &Path) -> Result<Table> {
-        let cannot = || format!("cannot read {}", path.display());
+    pub fn read(path: &Path) -> Result<Table, ReportError> {
+        let csv_error = |source| ReportError::Csv {
+            path: path.to_path_buf(),
+            source,
+        };
         let mut reader = csv::ReaderBuilder::new()
             .flexible(true)
             .from_path(path)
-            .with_context(cannot)?;
+            .map_err(csv_error)?;
         let header: Vec<String> = reader
             .headers()
-            .with_context(cannot)?
+            .map_err(csv_error)?
             .iter()
             .map(str::to_string)
             .collect();
         if header.iter().all(String::is_empty) {
-            bail!("{} is empty", path.display());
+            return Err(ReportError::Empty {
+                path: path.to_path_buf(),
+            });
         }
         let mut rows: Vec<Vec<String>> = Vec::new();
         for record in reader.records() {
             rows.push(
                 record
-                    .with_context(cannot)?
+                    .map_err(csv_error)?
                     .iter()
                     .map(str::to_string)
                     .collect(),
@@ -52,11 +56,14 @@ impl Table {
     }
 
     /// The index of column `name`.
-    pub fn column(&self, name: &str) -> Result<usize> {
-        match self.header.iter().position(|h| h == name) {
-            Some(i) => Ok(i),
-            None => bail!("no column `{name}` (columns: {})", self.header.join(", ")),
-        }
+    pub fn column(&self, name: &str) -> Result<usize, ReportError> {
+        self.header
+            .iter()
+            .position(|h| h == name)
+            .ok_or_else(|| ReportError::NoColumn {
+                column: name.to_string(),
+                columns: self.header.join(", "),
+            })
     }
 
     /// The rows.
@@ -71,7 +78,12 @@ impl Table {
 }
 
 /// One series per value of `group`'s column, of `y` against `x`.
-pub fn grouped_series(table: &Table, group: &str, x: &str, y: &str) -> Result<Vec<Series>> {
+pub fn grouped_series(
+    table: &Table,
+    group: &str,
+    x: &str,
+    y: &str,
+) -> Result<Vec<Series>, ReportError> {
     let (g, xi, yi) = (table.column(group)?, table.column(x)?, table.column(y)?);
     let mut by: BTreeMap<String, Vec<(f64, f64)>> = BTreeMap::new();
     let mut order = Vec::new();
@@ -95,10 +107,9 @@ pub fn grouped_series(table: &Table, group: &str, x: &str, y: &str) -> Result<Ve
 }
 
 /// Draws every figure the run directory has data for; returns the files written.
-pub fn draw_all(run_dir: &Path) -> Result<Vec<PathBuf>> {
+pub fn draw_all(run_dir: &Path) -> Result<Vec<PathBuf>, ReportError> {
     let plots = run_dir.join(PLOTS_DIR);
-    std::fs::create_dir_all(&plots)
-        .with_context(|| format!("cannot create {}", plots.display()))?;
+    std::fs::create_dir_all(&plots).map_err(io("create", &plots))?;
     let mut written = Vec::new();
     if run_dir.join(STORAGE_CSV).exists() {
         written.extend(storage_figures(run_dir, &plots)?);
@@ -113,7 +124,11 @@ pub fn draw_all(run_dir: &Path) -> Result<Vec<PathBuf>> {
 }
 
 /// One series per column of `table`, against column `x`.
-pub fn column_series(table: &Table, x: &str, columns: &[(&str, &str)]) -> Result<Vec<Series>> {
+pub fn column_series(
+    table: &Table,
+    x: &str,
+    columns: &[(&str, &str)],
+) -> Result<Vec<Series>, ReportError> {
     let xi = table.column(x)?;
     columns
         .iter()
@@ -133,7 +148,7 @@ pub fn column_series(table: &Table, x: &str, columns: &[(&str, &str)]) -> Result
 }
 
 /// The learner's losses, policy entropy, speed and policy lag against updates.
-pub fn learner_figures(run_dir: &Path, plots: &Path) -> Result<Vec<PathBuf>> {
+pub fn learner_figures(run_dir: &Path, plots: &Path) -> Result<Vec<PathBuf>, ReportError> {
     let table = Table::read(&run_dir.join(LEARNER_CSV))?;
     let mut written = Vec::new();
     for (file, title, y_label, columns) in [
@@ -186,7 +201,7 @@ pub fn learner_figures(run_dir: &Path, plots: &Path) -> Result<Vec<PathBuf>> {
 
 /// Greedy success of each evaluated checkpoint, overall and per target; and, once evaluations
 /// hold them, the value of each target's newest goal states (the paper's figures 6 and 13).
-pub fn eval_figures(run_dir: &Path, plots: &Path) -> Result<Vec<PathBuf>> {
+pub fn eval_figures(run_dir: &Path, plots: &Path) -> Result<Vec<PathBuf>, ReportError> {
     let table = Table::read(&run_dir.join(EVAL_CSV))?;
     let targets: Vec<(String, String)> = table
         .header
@@ -236,7 +251,7 @@ pub fn eval_figures(run_dir: &Path, plots: &Path) -> Result<Vec<PathBuf>> {
 }
 
 /// The storage diagnostics, one figure per measure, one line per target.
-pub fn storage_figures(run_dir: &Path, plots: &Path) -> Result<Vec<PathBuf>> {
+pub fn storage_figures(run_dir: &Path, plots: &Path) -> Result<Vec<PathBuf>, ReportError> {
     let table = Table::read(&run_dir.join(STORAGE_CSV))?;
     let mut written = Vec::new();
     for (column, title, y_label, range) in [

@@ -10,9 +10,9 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+use crate::error::{ReportError, io};
 use crate::figures::Table;
 use crate::plot::{Chart, Series};
-use anyhow::{Context, Result, bail};
 use proto::manifest::RunManifest;
 use serde::Serialize;
 
@@ -194,32 +194,37 @@ pub fn sei(method: &[(f64, f64)], baseline: &[(f64, f64)]) -> Option<f64> {
 }
 
 /// Reads a run directory's method, map, seed and evaluation curve.
-pub fn read_run(dir: &Path) -> Result<RunCurve> {
+pub fn read_run(dir: &Path) -> Result<RunCurve, ReportError> {
     if !proto::manifest::manifest_path(dir).exists() {
-        bail!("{} is not a run directory (no run.json)", dir.display());
+        return Err(ReportError::NotARun {
+            dir: dir.to_path_buf(),
+        });
     }
     let run = RunManifest::read(dir)?;
     let (map, method, seed) = (run.map.clone(), run.method.clone(), run.seed);
     let eval = dir.join(proto::run_files::EVAL_CSV);
     if !eval.exists() {
-        bail!("{} has no evaluation yet (eval.csv)", dir.display());
+        return Err(ReportError::NoEvaluation {
+            dir: dir.to_path_buf(),
+        });
     }
     let table = Table::read(&eval)?;
     let (u, sr) = (table.column("updates")?, table.column("success_rate")?);
-    let map_name: proto::MapName = map
-        .parse()
-        .map_err(|e: proto::maps::UnknownMap| anyhow::anyhow!("{}: {e}", dir.display()))?;
+    let map_name: proto::MapName = map.parse().map_err(|source| ReportError::UnknownMap {
+        dir: dir.to_path_buf(),
+        source,
+    })?;
     let hard: Vec<usize> = map_name
         .targets()
         .iter()
         .filter(|t| t.difficulty == proto::Difficulty::Hard)
         .map(|t| table.column(&format!("sr_{}", t.class.name())))
-        .collect::<Result<_>>()?;
+        .collect::<Result<_, _>>()?;
     let columns: Vec<usize> = map_name
         .targets()
         .iter()
         .map(|t| table.column(&format!("sr_{}", t.class.name())))
-        .collect::<Result<_>>()?;
+        .collect::<Result<_, _>>()?;
     let mut targets: Vec<(String, Vec<(f64, f64)>)> = map_name
         .targets()
         .iter()
@@ -386,14 +391,14 @@ pub fn write_map(
     summaries: &[MethodSummary],
     baseline: &str,
     out: &Path,
-) -> Result<String> {
-    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
-    std::fs::write(
-        out.join("summary.json"),
-        serde_json::to_string_pretty(&serde_json::json!({
-            "map": map, "baseline": baseline, "methods": summaries,
-        }))? + "\n",
-    )?;
+) -> Result<String, ReportError> {
+    std::fs::create_dir_all(out).map_err(io("create", out))?;
+    let json = serde_json::to_string_pretty(&serde_json::json!({
+        "map": map, "baseline": baseline, "methods": summaries,
+    }))
+    .expect("numbers and strings serialise");
+    let path = out.join("summary.json");
+    std::fs::write(&path, json + "\n").map_err(io("write", &path))?;
     let success_figure = |title: String, curve: &dyn Fn(&MethodSummary) -> &Band, file: &str| {
         Chart {
             title,
@@ -637,21 +642,20 @@ pub fn run(
     baseline: &str,
     out: &Path,
     markdown: Option<&Path>,
-) -> Result<String> {
+) -> Result<String, ReportError> {
     let mut runs = Vec::new();
     let mut skipped = Vec::new();
     for d in dirs {
         match read_run(d) {
             Ok(r) => runs.push(r),
-            Err(e) => skipped.push(format!("{e:#}")),
+            Err(e) => skipped.push(e.to_string()),
         }
     }
     if runs.is_empty() {
-        bail!(
-            "no run with an evaluation among {} director(ies): {}",
-            dirs.len(),
-            skipped.join("; ")
-        );
+        return Err(ReportError::NothingToSummarise {
+            count: dirs.len(),
+            skipped: skipped.join("; "),
+        });
     }
     let mut maps: BTreeMap<String, Vec<RunCurve>> = BTreeMap::new();
     for r in runs {
@@ -700,7 +704,7 @@ pub fn run(
         md += &format!("\nNot summarised (no evaluation): {}\n", skipped.join("; "));
     }
     if let Some(path) = markdown {
-        std::fs::write(path, &md).with_context(|| format!("cannot write {}", path.display()))?;
+        std::fs::write(path, &md).map_err(io("write", path))?;
     }
     Ok(md)
 }
