@@ -40,8 +40,8 @@ pub enum Command {
     /// Summarise an experiment's runs: mean ± std curves over seeds, final and best success,
     /// SEI against a baseline, comparison figures and a markdown table.
     Summary(SummaryArgs),
-    /// Draw a run directory's figures into its plots/ folder (the supervisor does this every
-    /// 30 s during a run and at its end).
+    /// Draw a run directory's figures into its plots/ folder and write its TensorBoard
+    /// events into tb/ (the supervisor does both during a run and at its end).
     Plot {
         /// The run directory.
         run_dir: PathBuf,
@@ -352,6 +352,12 @@ pub fn run(cli: Cli) -> Result<()> {
             for f in report::figures::draw_all(&run_dir)? {
                 println!("{}", f.display());
             }
+            println!(
+                "{}",
+                report::tensorboard::EventLog::open(&run_dir)?
+                    .path()
+                    .display()
+            );
         }
         Command::Run(args) => {
             proto::ServiceNames::new(&args.prefix)?;

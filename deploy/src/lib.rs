@@ -20,6 +20,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use anyhow::{Context, Result, bail};
 use proto::manifest::{FINISHED_FILE, RunManifest, RunPart, this_machine};
 use proto::run_files::{EXIT_DISK_FULL, EXIT_INTERRUPTED, list_checkpoints};
+use report::tensorboard::EventLog;
 
 use crate::children::{Child, describe};
 use crate::config::RunConfig;
@@ -52,6 +53,8 @@ impl Ending {
 
 /// How often the figures in `plots/` are redrawn during a run.
 const FIGURES_EVERY: Duration = Duration::from_secs(30);
+/// How often the TensorBoard event file takes the CSV files' new rows.
+const EVENTS_EVERY: Duration = Duration::from_secs(10);
 
 /// Restarts of the learner or the daemon after which the run is given up.
 const MAX_RESTARTS: u32 = 5;
@@ -332,13 +335,18 @@ impl Run<'_> {
     }
 
     /// Watches the processes until the run ends; restarts what died.
-    fn supervise(&mut self, stop: &AtomicBool) -> Result<Ending> {
+    fn supervise(&mut self, stop: &AtomicBool, events: &mut Option<EventLog>) -> Result<Ending> {
         let started = Instant::now();
         let (mut learner_restarts, mut daemon_restarts) = (0, 0);
         let config = self.config;
         let mut figures_drawn = Instant::now();
+        let mut events_synced = Instant::now();
         loop {
             std::thread::sleep(Duration::from_millis(200));
+            if events_synced.elapsed() >= EVENTS_EVERY {
+                sync_events(events);
+                events_synced = Instant::now();
+            }
             if figures_drawn.elapsed() >= FIGURES_EVERY {
                 // The CSV files may be mid-row: a failure here is said and retried next time.
                 if let Err(e) = report::figures::draw_all(&config.run_dir) {
@@ -494,8 +502,15 @@ pub fn run(config: &RunConfig, stop: &AtomicBool, cores: usize) -> Result<Ending
     for change in &config.changes {
         say(&format!("resumed with a change: {change}"));
     }
+    let mut events = match EventLog::open(&config.run_dir) {
+        Ok(log) => Some(log),
+        Err(e) => {
+            say(&format!("no TensorBoard events this run: {e}"));
+            None
+        }
+    };
     let mut run = Run::start(config)?;
-    let ending = run.supervise(stop);
+    let ending = run.supervise(stop, &mut events);
     run.stop();
     let ending = ending?;
     if ending == Ending::Budget {
@@ -520,10 +535,11 @@ pub fn run(config: &RunConfig, stop: &AtomicBool, cores: usize) -> Result<Ending
             _ => say("the evaluation failed"),
         }
     }
-    if ending != Ending::DiskFull
-        && let Err(e) = report::figures::draw_all(&config.run_dir)
-    {
-        say(&format!("drawing the figures failed: {e:#}"));
+    if ending != Ending::DiskFull {
+        if let Err(e) = report::figures::draw_all(&config.run_dir) {
+            say(&format!("drawing the figures failed: {e:#}"));
+        }
+        sync_events(&mut events);
     }
     if let Err(e) = proto::services::remove_stale_files(&config.prefix) {
         say(&format!(
@@ -531,9 +547,20 @@ pub fn run(config: &RunConfig, stop: &AtomicBool, cores: usize) -> Result<Ending
         ));
     }
     say(&format!(
-        "done: {} (figures in {}/plots)",
+        "done: {} (figures in {}/plots, TensorBoard events in {}/tb)",
+        config.run_dir.display(),
         config.run_dir.display(),
         config.run_dir.display()
     ));
     Ok(ending)
+}
+
+/// The CSV files' new rows into the event file; a failure (a file mid-row) is said, the log
+/// kept, and the rows taken next time.
+fn sync_events(events: &mut Option<EventLog>) {
+    if let Some(log) = events
+        && let Err(e) = log.sync()
+    {
+        say(&format!("cannot write the TensorBoard events yet: {e}"));
+    }
 }

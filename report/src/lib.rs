@@ -5,6 +5,8 @@
 //!   also writes the captions of `actor eval --video`'s films);
 //! - [`summary`]: an experiment's runs over seeds: curves with bands, final and best success,
 //!   SEI, and the paper's tables ([`paper`]) with our numbers beside them;
+//! - [`tensorboard`]: the same CSV files as TensorBoard event files in `tb/` (the supervisor
+//!   keeps them up to date during a run; `actor plot` writes them on demand);
 //! - [`error`]: [`ReportError`], what can go wrong, one line naming the file.
 
 pub mod error;
@@ -12,5 +14,6 @@ pub mod figures;
 pub mod paper;
 pub mod plot;
 pub mod summary;
+pub mod tensorboard;
 
 pub use error::ReportError;

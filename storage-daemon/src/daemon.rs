@@ -468,7 +468,7 @@ fn report(state: &State, csv: &mut CsvFile, batches_per_second: f64) -> Result<(
             goal_states: state.storage().len() as u64,
             target: row.target,
             name: targets[row.target].class.name().to_string(),
-            stored: row.stored as u64,
+            stored: row.stored,
             storage_share: rounded(row.storage_share, 6),
             sampling_ratio: rounded(row.sampling_ratio, 6),
             querying_ratio: rounded(row.querying_ratio, 6),

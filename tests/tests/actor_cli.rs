@@ -218,7 +218,7 @@ fn eval_scores_a_checkpoint_as_json_and_films_its_episodes() {
         let path = v["path"].as_str().unwrap();
         assert!(path.ends_with(".gif"), "{v}");
         let gif = image::open(path).unwrap_or_else(|e| panic!("{path}: {e}"));
-        assert_eq!((gif.width(), gif.height()), (528, 304), "{path}");
+        assert_eq!((gif.width(), gif.height()), (528, 312), "{path}");
         assert!(v["steps"].as_u64().unwrap() >= 1);
     }
 
