@@ -151,7 +151,7 @@ fn now() -> f64 {
 type Rows = Vec<(f64, i64, Vec<Value>)>;
 
 fn finite(tag: String, v: f64) -> Option<Value> {
-    v.is_finite().then(|| Value::Scalar(tag, v as f32))
+    v.is_finite().then_some(Value::Scalar(tag, v as f32))
 }
 
 /// Column `name` of `row`, NaN when it is missing or empty.
@@ -255,7 +255,7 @@ fn eval_events(table: &Table, from: usize, wall_time: f64) -> Rows {
                 };
                 values.extend(finite(name, cell(table, row, column)));
             }
-            step.is_finite().then(|| (wall_time, step as i64, values))
+            step.is_finite().then_some((wall_time, step as i64, values))
         })
         .collect()
 }

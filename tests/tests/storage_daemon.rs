@@ -8,6 +8,7 @@ use iceoryx2::prelude::*;
 use proto::episode::EpisodeResult;
 use proto::goal::GoalState;
 use proto::querying::QueryingDistribution;
+use proto::rows::StorageRow;
 use proto::sampling_client::DaemonClient;
 use proto::{PROTOCOL_VERSION, STACK_BYTES, ServiceNames, run_config};
 use tests::{Process, Scratch, assert_one_line_error, run, unique_prefix, wait_for};
@@ -311,20 +312,20 @@ fn the_daemon_serves_its_rules_over_iceoryx2_and_comes_back_after_kill_9() {
     let richness = targets[0]["richness"].as_f64().unwrap();
     assert!((richness - 20.0 / 54.0).abs() < 1e-12);
 
-    // storage.csv: the header and four rows per report, the last showing the focus.
-    let csv = std::fs::read_to_string(dir.join("storage.csv")).unwrap();
-    let mut lines = csv.lines();
-    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    assert_eq!(header[3], "target");
-    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    // storage.csv: four rows per report, the last showing the focus.
+    let rows: Vec<StorageRow> = proto::rows::read(&dir.join("storage.csv")).unwrap();
     assert!(
         rows.len() >= 8 && rows.len().is_multiple_of(4),
         "{} rows",
         rows.len()
     );
     let last = &rows[rows.len() - 3];
-    assert_eq!((last[3], last[11]), ("1", "Armor"), "{last:?}");
-    assert_eq!(last[10], "1.0000", "target 1's success rate: {last:?}");
+    assert_eq!(
+        (last.target, last.focused.as_str()),
+        (1, "Armor"),
+        "{last:?}"
+    );
+    assert_eq!(last.success_rate, 1.0, "target 1's success rate: {last:?}");
 
     drop(actor);
     drop(learner);
