@@ -106,7 +106,7 @@ pub fn grouped_series(
         .map(|name| Series {
             points: by.remove(&name).unwrap_or_default(),
             name,
-            spread: None,
+            band: None,
         })
         .collect())
 }
@@ -146,7 +146,7 @@ pub fn column_series(
                     .iter()
                     .map(|r| (Table::number(r, xi), Table::number(r, yi)))
                     .collect(),
-                spread: None,
+                band: None,
             })
         })
         .collect()

@@ -17,15 +17,16 @@ use plotters::element::{Drawable, PointCollection};
 use plotters::prelude::*;
 use plotters_backend::{BackendCoord, DrawingErrorKind};
 
-/// One line of a chart, optionally with a band of ± `spread` around it.
+/// One line of a chart, optionally with a band around it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Series {
     /// Legend entry.
     pub name: String,
     /// (x, y) points in x order; a NaN y breaks the line.
     pub points: Vec<(f64, f64)>,
-    /// Half-width of the band at each point (same length as `points`).
-    pub spread: Option<Vec<f64>>,
+    /// The band's (lower, upper) ends at each point (same length as `points`): mean ± std,
+    /// or an interval.
+    pub band: Option<Vec<(f64, f64)>>,
 }
 
 /// A line chart.
@@ -292,16 +293,21 @@ pub fn tick_label(v: f64, step: f64) -> String {
     }
 }
 
-/// The runs of consecutive finite points of `s` (a NaN breaks the line), each with its
-/// spread, and with y kept inside `(lo, hi)` so nothing is drawn outside the plot.
-fn segments(s: &Series, (lo, hi): (f64, f64)) -> Vec<Vec<(f64, f64, f64)>> {
+/// A point of a drawn line: x, y, and the band's lower and upper ends, all inside the plot.
+type Point = (f64, f64, f64, f64);
+
+/// The runs of consecutive finite points of `s` (a NaN breaks the line), each with its band
+/// (the point itself where there is none), and with y kept inside `(lo, hi)` so nothing is
+/// drawn outside the plot.
+fn segments(s: &Series, (lo, hi): (f64, f64)) -> Vec<Vec<Point>> {
     let mut out = vec![Vec::new()];
     for (i, &(x, y)) in s.points.iter().enumerate() {
-        let d = s.spread.as_ref().map_or(0.0, |d| d[i]);
+        let (b0, b1) = s.band.as_ref().map_or((y, y), |b| b[i]);
         if x.is_finite() && y.is_finite() {
+            let inside = |v: f64| v.clamp(lo, hi);
             out.last_mut()
                 .expect("never empty")
-                .push((x, y.clamp(lo, hi), d));
+                .push((x, inside(y), inside(b0), inside(b1)));
         } else if !out.last().expect("never empty").is_empty() {
             out.push(Vec::new());
         }
@@ -325,8 +331,8 @@ impl Chart {
             .iter()
             .flat_map(|s| {
                 s.points.iter().enumerate().flat_map(move |(i, p)| {
-                    let d = s.spread.as_ref().map_or(0.0, |d| d[i]);
-                    [p.1 - d, p.1 + d]
+                    let (lo, hi) = s.band.as_ref().map_or((p.1, p.1), |b| b[i]);
+                    [lo, hi, p.1]
                 })
             })
             .filter(finite)
@@ -407,17 +413,17 @@ impl Chart {
             let [r, g, b] = PALETTE[k % PALETTE.len()];
             let colour = RGBColor(r, g, b);
             for run in segments(s, (ylo, yhi)) {
-                if s.spread.is_some() && run.len() > 1 {
+                if s.band.is_some() && run.len() > 1 {
                     let band: Vec<(f64, f64)> = run
                         .iter()
-                        .map(|&(x, y, d)| (x, (y + d).min(yhi)))
-                        .chain(run.iter().rev().map(|&(x, y, d)| (x, (y - d).max(ylo))))
+                        .map(|&(x, _, _, upper)| (x, upper))
+                        .chain(run.iter().rev().map(|&(x, _, lower, _)| (x, lower)))
                         .collect();
                     chart
                         .draw_series(std::iter::once(Polygon::new(band, colour.mix(0.18))))
                         .map_err(|x| e(&x))?;
                 }
-                if let [(x, y, _)] = run[..] {
+                if let [(x, y, _, _)] = run[..] {
                     chart
                         .draw_series(std::iter::once(Circle::new((x, y), 3, colour.filled())))
                         .map_err(|x| e(&x))?;
@@ -572,16 +578,22 @@ mod tests {
         let s = Series {
             name: "s".into(),
             points: vec![(0.0, 0.5), (1.0, f64::NAN), (2.0, 2.0), (3.0, 0.25)],
-            spread: None,
+            band: None,
         };
         let runs = segments(&s, (0.0, 1.0));
         assert_eq!(
             runs,
             vec![
-                vec![(0.0, 0.5, 0.0)],
-                vec![(2.0, 1.0, 0.0), (3.0, 0.25, 0.0)]
+                vec![(0.0, 0.5, 0.5, 0.5)],
+                vec![(2.0, 1.0, 1.0, 1.0), (3.0, 0.25, 0.25, 0.25)]
             ]
         );
+        // A band's ends are kept inside the range too.
+        let banded = Series {
+            band: Some(vec![(0.4, 0.6), (0.0, 0.0), (1.5, 2.5), (-0.5, 0.5)]),
+            ..s
+        };
+        assert_eq!(segments(&banded, (0.0, 1.0))[1][1], (3.0, 0.25, 0.0, 0.5));
     }
 
     fn count(
@@ -607,7 +619,7 @@ mod tests {
             series: vec![Series {
                 name: "rising".into(),
                 points: vec![(0.0, 0.0), (1.0, 1.0)],
-                spread: None,
+                band: None,
             }],
             y_range: Some((0.0, 1.0)),
         };

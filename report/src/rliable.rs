@@ -103,6 +103,9 @@ mod tests {
         let runs = vec![0.1, 0.2, 0.25, 0.3, 0.6];
         let (point, (lo, hi)) = iqm_interval(&[runs], 5_000, 7);
         assert!((point - 0.25).abs() < 1e-12);
-        assert!(0.1 <= lo && lo < point && point < hi && hi <= 0.6, "{lo} {hi}");
+        assert!(
+            0.1 <= lo && lo < point && point < hi && hi <= 0.6,
+            "{lo} {hi}"
+        );
     }
 }

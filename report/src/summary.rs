@@ -13,6 +13,7 @@ use std::path::{Path, PathBuf};
 use crate::error::{ReportError, io};
 use crate::figures::Table;
 use crate::plot::{Chart, Series};
+use crate::rliable;
 use proto::manifest::RunManifest;
 use serde::Serialize;
 
@@ -269,6 +270,9 @@ pub struct MethodSummary {
     pub seeds: usize,
     /// Final success rate: mean and std over the seeds' last evaluations.
     pub final_success: (f64, f64),
+    /// The same as rliable gives it: the IQM over the seeds and its 95 % stratified-bootstrap
+    /// interval.
+    pub final_iqm: (f64, (f64, f64)),
     /// Updates of those last evaluations (mean).
     pub final_updates: f64,
     /// Hard targets' final success rate, mean and std.
@@ -279,6 +283,8 @@ pub struct MethodSummary {
     pub sei: Option<f64>,
     /// The mean ± std curve: (updates, mean, std).
     pub curve: Vec<(f64, f64, f64)>,
+    /// The IQM curve with its interval: (updates, IQM, lower, upper).
+    pub iqm_curve: Vec<(f64, f64, f64, f64)>,
     /// The same for the hard targets.
     pub hard_curve: Vec<(f64, f64, f64)>,
     /// Per target, in instruction order.
@@ -336,6 +342,7 @@ pub fn summarise(runs: &[RunCurve], baseline: &str) -> Vec<MethodSummary> {
                 method: method.to_string(),
                 seeds: rs.len(),
                 final_success: mean_std(&finals),
+                final_iqm: rliable::iqm_interval(&[finals.clone()], rliable::REPS, 1),
                 final_updates: rs
                     .iter()
                     .filter_map(|r| r.overall.last().map(|p| p.0))
@@ -345,6 +352,7 @@ pub fn summarise(runs: &[RunCurve], baseline: &str) -> Vec<MethodSummary> {
                 best,
                 sei: means.get(baseline).and_then(|b| sei(mean, b)),
                 curve: mean_std_curve(&curves),
+                iqm_curve: iqm_curve(&curves),
                 hard_curve: if hard.iter().all(|h| h.is_empty()) {
                     Vec::new()
                 } else {
@@ -380,9 +388,31 @@ fn band(name: &str, curve: &Band) -> Series {
     Series {
         name: name.to_string(),
         points: curve.iter().map(|p| (p.0, p.1)).collect(),
-        spread: Some(curve.iter().map(|p| p.2).collect()),
+        band: Some(curve.iter().map(|p| (p.1 - p.2, p.1 + p.2)).collect()),
     }
 }
+
+/// The IQM curve of several seeds with its 95 % stratified-bootstrap interval, on the union
+/// of their update counts (each point over the seeds whose curve covers it): (updates, IQM,
+/// lower, upper).
+pub fn iqm_curve(curves: &[&[(f64, f64)]]) -> Vec<(f64, f64, f64, f64)> {
+    let mut xs: Vec<f64> = curves.iter().flat_map(|c| c.iter().map(|p| p.0)).collect();
+    xs.sort_by(f64::total_cmp);
+    xs.dedup();
+    xs.into_iter()
+        .filter_map(|x| {
+            let ys: Vec<f64> = curves.iter().filter_map(|c| value_at(c, x)).collect();
+            if ys.is_empty() {
+                return None;
+            }
+            let (m, (lo, hi)) = rliable::iqm_interval(&[ys], CURVE_REPS, x as u64);
+            Some((x, m, lo, hi))
+        })
+        .collect()
+}
+
+/// Resamples per point of an IQM curve (fewer than a final number's: its ends are drawn).
+const CURVE_REPS: usize = 2_000;
 
 /// Writes `summary.json`, `comparison.png` and (on maps with hard targets) `hard_targets.png`
 /// for one map into `out`; returns the markdown table of the map.
@@ -417,6 +447,21 @@ pub fn write_map(
         &|s| &s.curve,
         "comparison.png",
     )?;
+    Chart {
+        title: format!("{map}: greedy success rate, IQM and 95 % bootstrap interval over seeds"),
+        x_label: "learner updates".into(),
+        y_label: "success rate".into(),
+        series: summaries
+            .iter()
+            .map(|s| Series {
+                name: s.method.clone(),
+                points: s.iqm_curve.iter().map(|p| (p.0, p.1)).collect(),
+                band: Some(s.iqm_curve.iter().map(|p| (p.2, p.3)).collect()),
+            })
+            .collect(),
+        y_range: Some((0.0, 1.0)),
+    }
+    .save(&out.join("comparison_iqm.png"))?;
     if summaries.iter().any(|s| !s.hard_curve.is_empty()) {
         success_figure(
             format!("{map}: hard targets' greedy success rate"),
@@ -425,16 +470,20 @@ pub fn write_map(
         )?;
     }
     let pct = |(m, s): (f64, f64)| format!("{:.1} ± {:.1} %", 100.0 * m, 100.0 * s);
+    let interval = |(m, (lo, hi)): (f64, (f64, f64))| {
+        format!("{:.1} % [{:.1}, {:.1}]", 100.0 * m, 100.0 * lo, 100.0 * hi)
+    };
     let mut md = format!(
-        "| method | seeds | updates (mean) | final success | final, hard targets | best (at updates) | SEI vs {baseline} |\n|---|---|---|---|---|---|---|\n"
+        "| method | seeds | updates (mean) | final success | final IQM [95 % CI] | final, hard targets | best (at updates) | SEI vs {baseline} |\n|---|---|---|---|---|---|---|---|\n"
     );
     for s in summaries {
         md += &format!(
-            "| {} | {} | {:.0} | {} | {} | {:.1} % ({:.0}) | {} |\n",
+            "| {} | {} | {:.0} | {} | {} | {} | {:.1} % ({:.0}) | {} |\n",
             s.method,
             s.seeds,
             s.final_updates,
             pct(s.final_success),
+            interval(s.final_iqm),
             s.final_hard_success.map_or("n/a".to_string(), pct),
             100.0 * s.best.0,
             s.best.1,
