@@ -83,6 +83,12 @@ pub struct Flags {
     /// Where a run without --run-dir goes (run.sh passes the checkout's runs/).
     #[arg(long, hide = true, default_value = "runs")]
     pub runs_root: PathBuf,
+    /// Do not start the live page (deploy/dashboard.sh) beside the run.
+    #[arg(long)]
+    pub no_dashboard: bool,
+    /// The live page's port on 127.0.0.1 (the next free one when it is busy).
+    #[arg(long, default_value_t = 8340)]
+    pub dashboard_port: u16,
     /// The GPU learner for --device cuda (run.sh passes target/cuda/release/learner when it
     /// built the binaries; with --bin-dir, DIR/learner is taken).
     #[arg(long)]
@@ -128,6 +134,8 @@ pub struct RunConfig {
     pub prefix: String,
     /// Episodes per evaluation.
     pub eval_episodes: u64,
+    /// The live page's first port to try, or none with --no-dashboard.
+    pub dashboard: Option<u16>,
     /// Where the actor, daemon and learner binaries are.
     pub bin_dir: PathBuf,
     /// The learner binary.
@@ -365,6 +373,7 @@ impl RunConfig {
             resume: flags.resume,
             prefix,
             eval_episodes,
+            dashboard: (!flags.no_dashboard).then_some(flags.dashboard_port),
             bin_dir: flags.bin_dir,
             learner_bin,
             run_id: r

@@ -10,6 +10,7 @@
 
 pub mod children;
 pub mod config;
+pub mod dashboard;
 pub mod lock;
 
 use std::path::Path;
@@ -502,6 +503,9 @@ pub fn run(config: &RunConfig, stop: &AtomicBool, cores: usize) -> Result<Ending
     for change in &config.changes {
         say(&format!("resumed with a change: {change}"));
     }
+    let mut dashboard = config
+        .dashboard
+        .and_then(|port| start_dashboard(config, port));
     let mut events = match EventLog::open(&config.run_dir) {
         Ok(log) => Some(log),
         Err(e) => {
@@ -541,6 +545,9 @@ pub fn run(config: &RunConfig, stop: &AtomicBool, cores: usize) -> Result<Ending
         }
         sync_events(&mut events);
     }
+    if let Some(page) = dashboard.as_mut() {
+        page.stop(Duration::from_secs(2));
+    }
     if let Err(e) = proto::services::remove_stale_files(&config.prefix) {
         say(&format!(
             "cannot remove the prefix's shared-memory files: {e}"
@@ -553,6 +560,22 @@ pub fn run(config: &RunConfig, stop: &AtomicBool, cores: usize) -> Result<Ending
         config.run_dir.display()
     ));
     Ok(ending)
+}
+
+/// Starts the live page of the run on the first free port from `port`; it prints its URL
+/// (`[dashboard] dashboard: http://127.0.0.1:P/`). A page that cannot start is said and the
+/// run goes on without it.
+fn start_dashboard(config: &RunConfig, port: u16) -> Option<Child> {
+    let program = config.bin_dir.join("dashboard");
+    let args = [
+        config.run_dir.display().to_string(),
+        "--port".to_string(),
+        port.to_string(),
+        "--next-free".to_string(),
+    ];
+    Child::start("dashboard", &program, &args, &[])
+        .map_err(|e| say(&format!("no live page this run: {e}")))
+        .ok()
 }
 
 /// The CSV files' new rows into the event file; a failure (a file mid-row) is said, the log

@@ -342,7 +342,7 @@ pub fn summarise(runs: &[RunCurve], baseline: &str) -> Vec<MethodSummary> {
                 method: method.to_string(),
                 seeds: rs.len(),
                 final_success: mean_std(&finals),
-                final_iqm: rliable::iqm_interval(&[finals.clone()], rliable::REPS, 1),
+                final_iqm: rliable::iqm_interval(std::slice::from_ref(&finals), rliable::REPS, 1),
                 final_updates: rs
                     .iter()
                     .filter_map(|r| r.overall.last().map(|p| p.0))

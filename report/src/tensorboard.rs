@@ -386,7 +386,7 @@ mod tests {
 
         fn masked(data: &[u8]) -> u32 {
             let c = crc32c(data);
-            ((c >> 15) | (c << 17)).wrapping_add(0xa282_ead8)
+            c.rotate_right(15).wrapping_add(0xa282_ead8)
         }
 
         /// The records of a TFRecord file, each checked against both its CRCs.

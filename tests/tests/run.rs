@@ -73,6 +73,23 @@ fn a_short_run_learns_fills_the_storage_evaluates_and_stops_at_its_budget() {
     ] {
         assert!(stdout.contains(tag), "no {tag} lines");
     }
+    // The live page's address is among the first lines; the TensorBoard events were written.
+    let early: Vec<&str> = stdout.lines().take(40).collect();
+    assert!(
+        early
+            .iter()
+            .any(|l| l.starts_with("[dashboard] dashboard: http://127.0.0.1:")),
+        "{early:#?}"
+    );
+    let events: Vec<_> = std::fs::read_dir(dir.join("tb"))
+        .unwrap()
+        .flatten()
+        .collect();
+    assert_eq!(events.len(), 1, "one event file");
+    assert!(
+        events[0].metadata().unwrap().len() > 1000,
+        "with the run's rows"
+    );
     assert!(stdout.contains("update budget reached"), "{stdout}");
 
     // The learner reached its budget, the actors acted with ever newer weights (the lag stays
@@ -439,9 +456,14 @@ fn ctrl_c_leaves_the_run_unfinished_and_resume_continues_it() {
         &budget,
         "--prefix",
         &unique_prefix("ctrl-c-2"),
+        "--no-dashboard",
     ]);
     let text = String::from_utf8_lossy(&resumed.stdout);
     assert!(resumed.status.success(), "{text}");
+    assert!(
+        !text.contains("[dashboard]"),
+        "--no-dashboard starts no page: {text}"
+    );
     assert!(text.contains(&format!("({last} updates")), "{text}");
     assert!(run.updates() >= last + 60);
     assert!(run.dir.join("finished").exists());
