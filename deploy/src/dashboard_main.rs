@@ -28,13 +28,7 @@ fn main() -> ExitCode {
             return ExitCode::SUCCESS;
         }
         Err(e) => {
-            let first = e.to_string();
-            let line = first
-                .lines()
-                .next()
-                .unwrap_or_default()
-                .trim_start_matches("error: ");
-            eprintln!("dashboard.sh: {line}");
+            eprintln!("{}", proto::usage::one_line("dashboard.sh", &e.to_string()));
             return ExitCode::from(2);
         }
     };

@@ -143,20 +143,25 @@ pub fn mean_std(values: &[f64]) -> (f64, f64) {
     (mean, var.sqrt())
 }
 
-/// The mean ± std curve of several seeds on the union of their update counts, each point over
-/// the seeds whose curve covers it.
-pub fn mean_std_curve(curves: &[&[(f64, f64)]]) -> Vec<(f64, f64, f64)> {
+/// Each update count of several seeds' curves (their union, in order) with the values of the
+/// seeds whose curve covers it.
+fn across_seeds<'a>(curves: &'a [&[(f64, f64)]]) -> impl Iterator<Item = (f64, Vec<f64>)> + 'a {
     let mut xs: Vec<f64> = curves.iter().flat_map(|c| c.iter().map(|p| p.0)).collect();
     xs.sort_by(f64::total_cmp);
     xs.dedup();
-    xs.into_iter()
-        .filter_map(|x| {
-            let ys: Vec<f64> = curves.iter().filter_map(|c| value_at(c, x)).collect();
-            if ys.is_empty() {
-                return None;
-            }
+    xs.into_iter().filter_map(move |x| {
+        let ys: Vec<f64> = curves.iter().filter_map(|c| value_at(c, x)).collect();
+        (!ys.is_empty()).then_some((x, ys))
+    })
+}
+
+/// The mean ± std curve of several seeds on the union of their update counts, each point over
+/// the seeds whose curve covers it.
+pub fn mean_std_curve(curves: &[&[(f64, f64)]]) -> Vec<(f64, f64, f64)> {
+    across_seeds(curves)
+        .map(|(x, ys)| {
             let (m, s) = mean_std(&ys);
-            Some((x, m, s))
+            (x, m, s)
         })
         .collect()
 }
@@ -396,17 +401,10 @@ fn band(name: &str, curve: &Band) -> Series {
 /// of their update counts (each point over the seeds whose curve covers it): (updates, IQM,
 /// lower, upper).
 pub fn iqm_curve(curves: &[&[(f64, f64)]]) -> Vec<(f64, f64, f64, f64)> {
-    let mut xs: Vec<f64> = curves.iter().flat_map(|c| c.iter().map(|p| p.0)).collect();
-    xs.sort_by(f64::total_cmp);
-    xs.dedup();
-    xs.into_iter()
-        .filter_map(|x| {
-            let ys: Vec<f64> = curves.iter().filter_map(|c| value_at(c, x)).collect();
-            if ys.is_empty() {
-                return None;
-            }
+    across_seeds(curves)
+        .map(|(x, ys)| {
             let (m, (lo, hi)) = rliable::iqm_interval(&[ys], CURVE_REPS, x as u64);
-            Some((x, m, lo, hi))
+            (x, m, lo, hi)
         })
         .collect()
 }
