@@ -92,9 +92,19 @@ fn the_page_serves_its_routes_and_streams_rows_as_they_are_appended() {
     let scratch = Scratch::new("dashboard");
     let dir = scratch.path().join("gdan-seed3");
     made_up_run(&dir);
+    // A second run beside it, with its evaluation only (as a copied-in run may be).
+    let other = scratch.path().join("lsa-seed3");
+    made_up_run(&other);
+    std::fs::remove_file(other.join("learner.csv")).unwrap();
+    std::fs::remove_file(other.join("storage.csv")).unwrap();
     let page = Process::start(
         "dashboard",
-        &[dir.to_str().unwrap(), "--port", "0"],
+        &[
+            dir.to_str().unwrap(),
+            other.to_str().unwrap(),
+            "--port",
+            "0",
+        ],
         &scratch.path().join("dashboard.log"),
     );
     let addr = url_of(&page);
@@ -115,6 +125,7 @@ fn the_page_serves_its_routes_and_streams_rows_as_they_are_appended() {
     let runs: serde_json::Value = serde_json::from_str(&body).unwrap();
     assert_eq!(runs[0]["name"], "gdan-seed3");
     assert_eq!(runs[0]["label"], "studio-2n2h · gdan · seed 3");
+    assert_eq!(runs[1]["name"], "lsa-seed3");
     let (status, _) = get(&addr, "/nothing-here");
     assert!(status.contains("404"), "{status}");
 
@@ -129,7 +140,7 @@ fn the_page_serves_its_routes_and_streams_rows_as_they_are_appended() {
     .unwrap();
     let mut seen = String::new();
     // What the files hold already: every file, from its start.
-    read_until(&mut stream, &mut seen, "\"file\":\"eval.csv\"");
+    read_until(&mut stream, &mut seen, "{\"run\":1,\"file\":\"eval.csv\"");
     assert!(seen.contains("text/event-stream"), "{seen}");
     assert!(seen.contains("event: rows"), "{seen}");
     assert!(
