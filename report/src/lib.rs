@@ -5,12 +5,15 @@
 //!   also writes the captions of `actor eval --video`'s films);
 //! - [`summary`]: an experiment's runs over seeds: curves with bands, final and best success,
 //!   SEI, and the paper's tables ([`paper`]) with our numbers beside them;
+//! - [`diagnostics`]: the L-SA diagnostics per method over seeds (the paper's Figures 5, 6
+//!   and 9), from the runs' storage.csv and eval.csv;
 //! - [`rliable`]: the interquartile mean over seeds and its stratified-bootstrap interval, as
 //!   rliable computes them, beside mean ± std in the summary;
 //! - [`tensorboard`]: the same CSV files as TensorBoard event files in `tb/` (the supervisor
 //!   keeps them up to date during a run; `actor plot` writes them on demand);
 //! - [`error`]: [`ReportError`], what can go wrong, one line naming the file.
 
+pub mod diagnostics;
 pub mod error;
 pub mod figures;
 pub mod paper;

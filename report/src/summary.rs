@@ -472,11 +472,14 @@ pub fn write_map(
         format!("{:.1} % [{:.1}, {:.1}]", 100.0 * m, 100.0 * lo, 100.0 * hi)
     };
     let mut md = format!(
-        "| method | seeds | updates (mean) | final success | final IQM [95 % CI] | final, hard targets | best (at updates) | SEI vs {baseline} |\n|---|---|---|---|---|---|---|---|\n"
+        "| method | seeds | updates (mean) | final success | final IQM [95 % CI] | final, hard targets | best (at updates) | updates to 45 % | updates to {baseline}'s best | SEI vs {baseline} |\n|---|---|---|---|---|---|---|---|---|---|\n"
     );
+    let base = summaries.iter().find(|s| s.method == baseline);
+    let reached = |n: Option<f64>| n.map_or("not reached".to_string(), |n| format!("{n:.0}"));
     for s in summaries {
+        let mean: Vec<(f64, f64)> = s.curve.iter().map(|&(x, y, _)| (x, y)).collect();
         md += &format!(
-            "| {} | {} | {:.0} | {} | {} | {} | {:.1} % ({:.0}) | {} |\n",
+            "| {} | {} | {:.0} | {} | {} | {} | {:.1} % ({:.0}) | {} | {} | {} |\n",
             s.method,
             s.seeds,
             s.final_updates,
@@ -485,6 +488,8 @@ pub fn write_map(
             s.final_hard_success.map_or("n/a".to_string(), pct),
             100.0 * s.best.0,
             s.best.1,
+            reached(updates_to_reach(&mean, 0.45)),
+            base.map_or("n/a".to_string(), |b| reached(paper_sei(s, b).0)),
             s.sei.map_or("undefined".to_string(), |v| format!("{v:.2}")),
         );
     }
@@ -743,6 +748,7 @@ pub fn run(
         for (name, _) in &runs[0].targets {
             md += &format!("![{name}]({}/{})\n", shown(&dir), target_figure(name));
         }
+        md += &crate::diagnostics::write(map, runs, &dir, &shown)?;
     }
     md += &paper_tables(&by_map);
     let all: Vec<&RunCurve> = maps.values().flatten().collect();
