@@ -201,6 +201,26 @@ mod tests {
         trainer.update(&[episode], None).unwrap();
     }
 
+    /// A trainer of `seed` after `steps` updates, saved to `path` as a `studio` checkpoint.
+    fn saved_on_studio(path: &Path, seed: u64, steps: usize) -> (Trainer, Counters) {
+        let trainer = trained(seed, steps);
+        let n = steps as u64;
+        let counters = Counters {
+            updates: n,
+            episodes: n,
+            weights_version: n,
+        };
+        save(
+            path,
+            &trainer.policy,
+            &trainer.optimizer,
+            &counters,
+            "studio",
+        )
+        .unwrap();
+        (trainer, counters)
+    }
+
     /// Parameters, moments and counters come back bit for bit, and training on from the
     /// loaded state gives the same bits as training on without the round trip.
     #[test]
@@ -253,20 +273,7 @@ mod tests {
     fn a_policy_loads_with_the_map_it_names() {
         let dir = Dir::new("load-policy");
         let path = dir.0.join("learner.safetensors");
-        let trainer = trained(8, 2);
-        let counters = Counters {
-            updates: 2,
-            episodes: 2,
-            weights_version: 2,
-        };
-        save(
-            &path,
-            &trainer.policy,
-            &trainer.optimizer,
-            &counters,
-            "studio",
-        )
-        .unwrap();
+        let (trainer, counters) = saved_on_studio(&path, 8, 2);
         let loaded = model::checkpoint::load_policy(&path, &Device::Cpu).unwrap();
         assert_eq!(loaded.map, proto::MapName::Studio);
         assert_eq!(loaded.counters, counters);
@@ -308,20 +315,7 @@ mod tests {
     fn a_checkpoint_without_a_checksum_still_loads() {
         let dir = Dir::new("old-format");
         let path = dir.0.join("learner.safetensors");
-        let trainer = trained(6, 1);
-        let counters = Counters {
-            updates: 1,
-            episodes: 1,
-            weights_version: 1,
-        };
-        save(
-            &path,
-            &trainer.policy,
-            &trainer.optimizer,
-            &counters,
-            "studio",
-        )
-        .unwrap();
+        let (trainer, counters) = saved_on_studio(&path, 6, 1);
         let bytes = std::fs::read(&path).unwrap();
         let (_, header) = SafeTensors::read_metadata(&bytes).unwrap();
         let mut metadata = header.metadata().clone().unwrap();
