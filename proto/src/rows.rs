@@ -92,6 +92,9 @@ pub struct StorageRow {
     pub success_rate: f64,
     /// The name of the target adaptive sampling focuses on, or `none`.
     pub focused: String,
+    /// Its goal states collected since the run began (empty in files of the versions before).
+    #[serde(default)]
+    pub collected: Option<u64>,
 }
 
 /// A row of `eval.csv`: one checkpoint's greedy evaluation.
@@ -210,7 +213,7 @@ mod tests {
         assert_eq!(
             header::<StorageRow>(),
             "unix_time,learner_updates,goal_states,target,name,stored,storage_share,\
-             sampling_ratio,querying_ratio,richness,success_rate,focused"
+             sampling_ratio,querying_ratio,richness,success_rate,focused,collected"
         );
         assert_eq!(
             EvalRow::header(MapName::Studio2N2H),

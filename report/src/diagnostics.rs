@@ -1,7 +1,8 @@
 //! The L-SA diagnostics of an experiment, per method over its seeds (the paper's Figures 5, 6
 //! and 9): from each run's `storage.csv`, each target's share of the goal storage, cumulative
-//! sampling and querying ratios and sample richness against learner updates; from its
-//! `eval.csv`, the value each checkpoint gives each target's newest goal states.
+//! sampling and querying ratios, sample richness and goal states collected per 10,000 updates
+//! against learner updates; from its `eval.csv`, the value each checkpoint gives each target's
+//! newest goal states.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -48,6 +49,28 @@ const FROM_STORAGE: [Diagnostic; 4] = [
 
 /// The goal-state values' figure's file stem.
 const VALUES: &str = "goal_state_value";
+/// The collection rate's figure's file stem, and its window in learner updates.
+const COLLECTED: &str = "collected";
+const WINDOW: f64 = 10_000.0;
+
+/// The rate of a cumulative count per `window` updates: at each point at least `window` after
+/// the first, the count's growth since the last point `window` or more before it, scaled to
+/// `window`.
+fn per_window(curve: &[(f64, f64)], window: f64) -> Vec<(f64, f64)> {
+    let mut out = Vec::new();
+    let mut j = 0;
+    for &(u, c) in curve {
+        if u - curve[0].0 < window {
+            continue;
+        }
+        while curve[j + 1].0 <= u - window {
+            j += 1;
+        }
+        let (u0, c0) = curve[j];
+        out.push((u, (c - c0) / (u - u0) * window));
+    }
+    out
+}
 
 /// `curve` with at most about `POINTS` points, its first and last kept.
 fn thinned(curve: Vec<(f64, f64)>) -> Vec<(f64, f64)> {
@@ -110,11 +133,18 @@ pub fn write(
     let mut rows: Vec<(String, &str, Vec<&str>)> = FROM_STORAGE
         .iter()
         .map(|d| (d.title.to_string(), d.column, Vec::new()))
-        .chain(std::iter::once((
-            "value of the newest goal states".to_string(),
-            VALUES,
-            Vec::new(),
-        )))
+        .chain([
+            (
+                "goal states collected per 10,000 updates".to_string(),
+                COLLECTED,
+                Vec::new(),
+            ),
+            (
+                "value of the newest goal states".to_string(),
+                VALUES,
+                Vec::new(),
+            ),
+        ])
         .collect();
     for (method, runs) in &by {
         let storage: Vec<Table> = runs
@@ -145,6 +175,36 @@ pub fn write(
             }
             .save(&out.join(figure(method, d.column)))?;
             rows[k].2.push(method);
+        }
+        // Files of the versions before the `collected` column have no collection rate.
+        let per_run: Vec<BTreeMap<String, Vec<(f64, f64)>>> = storage
+            .iter()
+            .filter_map(|t| grouped_series(t, "name", "learner_updates", COLLECTED).ok())
+            .map(|series| {
+                series
+                    .into_iter()
+                    .map(|s| {
+                        let counted: Vec<(f64, f64)> =
+                            s.points.into_iter().filter(|p| p.1.is_finite()).collect();
+                        (s.name, thinned(per_window(&counted, WINDOW)))
+                    })
+                    .filter(|(_, curve)| !curve.is_empty())
+                    .collect::<BTreeMap<_, _>>()
+            })
+            .filter(|run| !run.is_empty())
+            .collect();
+        if !per_run.is_empty() {
+            Chart {
+                title: format!(
+                    "{map}, {method}: goal states collected per 10,000 updates, mean and std over seeds"
+                ),
+                x_label: "learner updates".into(),
+                y_label: "goal states".into(),
+                series: over_seeds(&names, &per_run),
+                y_range: None,
+            }
+            .save(&out.join(figure(method, COLLECTED)))?;
+            rows[FROM_STORAGE.len()].2.push(method);
         }
         let mut per_run = Vec::new();
         for r in runs {
@@ -181,7 +241,7 @@ pub fn write(
                 y_range: None,
             }
             .save(&out.join(figure(method, VALUES)))?;
-            rows[FROM_STORAGE.len()].2.push(method);
+            rows[FROM_STORAGE.len() + 1].2.push(method);
         }
     }
     let methods: Vec<&str> = by.keys().copied().collect();
@@ -213,6 +273,27 @@ pub fn write(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Worked by hand: counts 0, 10, 30, 30, 70 at 0, 5k, 10k, 15k, 20k updates give, per 10k
+    /// updates, 30 at 10k (since 0), 20 at 15k (since 5k) and 40 at 20k (since 10k); uneven
+    /// spacing scales: 12 more over the 12k since the last point 10k back is 10 per 10k.
+    #[test]
+    fn collection_rates_are_per_window() {
+        let counts = [
+            (0.0, 0.0),
+            (5e3, 10.0),
+            (1e4, 30.0),
+            (1.5e4, 30.0),
+            (2e4, 70.0),
+        ];
+        assert_eq!(
+            per_window(&counts, 1e4),
+            vec![(1e4, 30.0), (1.5e4, 20.0), (2e4, 40.0)]
+        );
+        let uneven = [(0.0, 0.0), (2e3, 3.0), (1.4e4, 15.0)];
+        assert_eq!(per_window(&uneven, 1e4), vec![(1.4e4, 10.0)]);
+        assert!(per_window(&[(0.0, 1.0), (5e3, 2.0)], 1e4).is_empty());
+    }
 
     /// A long curve keeps about `POINTS` points, its ends included; a short one all.
     #[test]

@@ -194,13 +194,14 @@ fn learner_events(table: &Table, from: usize) -> Rows {
 }
 
 fn storage_events(table: &Table, from: usize) -> Rows {
-    const SCALARS: [&str; 6] = [
+    const SCALARS: [&str; 7] = [
         "storage_share",
         "sampling_ratio",
         "querying_ratio",
         "richness",
         "success_rate",
         "stored",
+        "collected",
     ];
     let (Ok(name), Ok(focused), Ok(target)) = (
         table.column("name"),

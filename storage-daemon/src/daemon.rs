@@ -11,7 +11,7 @@
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::server::Server;
 use iceoryx2::port::subscriber::Subscriber;
@@ -439,14 +439,10 @@ fn distribution(state: &State, revision: u64, run_id: u64) -> QueryingDistributi
 fn open_csv(path: &Path) -> Result<CsvFile> {
     let columns = header::<StorageRow>();
     let fresh = !path.exists() || std::fs::metadata(path)?.len() == 0;
-    if !fresh {
-        let text = std::fs::read_to_string(path)?;
-        if text.lines().next().unwrap_or_default() != columns {
-            bail!(
-                "{} has another header than this daemon writes; move it away to start a new one",
-                path.display()
-            );
-        }
+    // A file of an earlier version gains this one's columns (empty in its rows); one with a
+    // column this version does not write is refused.
+    if !fresh && proto::run_files::upgrade_csv_columns(path, &columns)? {
+        info!("{}: added the columns of this version", path.display());
     }
     Ok(CsvFile::open(path, &columns)?)
 }
@@ -475,6 +471,7 @@ fn report(state: &State, csv: &mut CsvFile, batches_per_second: f64) -> Result<(
             richness: rounded(row.richness, 4),
             success_rate: rounded(row.success_rate, 4),
             focused: focus.to_string(),
+            collected: Some(row.collected),
         })
         .collect();
     csv.append_rows(&lines)?;

@@ -32,6 +32,8 @@ pub struct ReportRow {
     pub target: usize,
     /// Stacks of this target held now.
     pub stored: u64,
+    /// Stacks of this target collected since the run began (held or since replaced).
+    pub collected: u64,
     /// Its share of the storage.
     pub storage_share: f64,
     /// `k_x / Σ k`: its share of every stack sampled so far.
@@ -223,6 +225,7 @@ impl State {
             .map(|x| ReportRow {
                 target: x,
                 stored: stored[x],
+                collected: collected[x],
                 storage_share: share(stored[x], held),
                 sampling_ratio: share(sampled[x], drawn),
                 querying_ratio: share(self.queried[x], played),
