@@ -326,7 +326,11 @@ fn the_daemon_serves_its_rules_over_iceoryx2_and_comes_back_after_kill_9() {
         "{last:?}"
     );
     assert_eq!(last.success_rate, 1.0, "target 1's success rate: {last:?}");
-    assert_eq!(last.collected, Some(20), "target 1's goal states collected: {last:?}");
+    assert_eq!(
+        last.collected,
+        Some(20),
+        "target 1's goal states collected: {last:?}"
+    );
 
     drop(actor);
     drop(learner);
