@@ -12,9 +12,8 @@
 //! Routes: `/` the page, `/runs` the runs as JSON, `/events` the stream.
 
 use std::convert::Infallible;
-use std::io::{Read, Seek, SeekFrom};
 use std::net::{Ipv4Addr, SocketAddr, TcpListener};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Duration;
 
 use axum::Router;
@@ -24,6 +23,7 @@ use axum::response::{Html, IntoResponse, Json};
 use axum::routing::get;
 use proto::manifest::manifest_path;
 use proto::run_files::{EVAL_CSV, LEARNER_CSV, STORAGE_CSV};
+use report::tail::{Chunk, Tail};
 use serde::Serialize;
 use tokio_stream::wrappers::ReceiverStream;
 
@@ -128,50 +128,6 @@ pub struct Rows {
     pub rows: Vec<Vec<String>>,
 }
 
-/// Where the tail of one file stands.
-#[derive(Debug, Default)]
-struct Tail {
-    offset: u64,
-    header: Vec<String>,
-}
-
-impl Tail {
-    /// The complete rows appended to `path` since the last call, or all of them the first
-    /// time and after the file shrank; `None` when there is nothing new.
-    fn read(&mut self, path: &Path) -> Option<(bool, Vec<String>, Vec<Vec<String>>)> {
-        let mut file = std::fs::File::open(path).ok()?;
-        let len = file.metadata().ok()?.len();
-        let reset = len < self.offset || self.offset == 0;
-        if len < self.offset {
-            *self = Tail::default();
-        }
-        if len == self.offset {
-            return None;
-        }
-        file.seek(SeekFrom::Start(self.offset)).ok()?;
-        let mut bytes = Vec::new();
-        file.take(len - self.offset).read_to_end(&mut bytes).ok()?;
-        // Only complete lines: a writer may be mid-row.
-        let end = bytes.iter().rposition(|&b| b == b'\n')? + 1;
-        let mut reader = csv::ReaderBuilder::new()
-            .has_headers(self.offset == 0)
-            .flexible(true)
-            .from_reader(&bytes[..end]);
-        if self.offset == 0 {
-            self.header = reader.headers().ok()?.iter().map(str::to_string).collect();
-        }
-        let width = self.header.len();
-        let rows: Vec<Vec<String>> = reader
-            .records()
-            .map_while(Result::ok)
-            .filter(|r| r.len() == width)
-            .map(|r| r.iter().map(str::to_string).collect())
-            .collect();
-        self.offset += end as u64;
-        Some((reset, self.header.clone(), rows))
-    }
-}
-
 /// Sends every run's rows so far and then, every second, the new ones, until the page goes.
 async fn tail(runs: Vec<Watched>, tx: tokio::sync::mpsc::Sender<Result<Event, Infallible>>) {
     let mut tails: Vec<Vec<Tail>> = runs
@@ -182,7 +138,12 @@ async fn tail(runs: Vec<Watched>, tx: tokio::sync::mpsc::Sender<Result<Event, In
         for (run, watched) in runs.iter().enumerate() {
             for (k, file) in FILES.iter().enumerate() {
                 let path = watched.dir.join(file);
-                let Some((reset, header, rows)) = tails[run][k].read(&path) else {
+                let Some(Chunk {
+                    reset,
+                    header,
+                    rows,
+                }) = tails[run][k].read(&path)
+                else {
                     continue;
                 };
                 let rows = Rows {
@@ -245,30 +206,6 @@ pub fn serve(listener: TcpListener, runs: Vec<Watched>) -> std::io::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    /// The first read gives the header and every complete row; a half-written row waits for
-    /// its newline; a file that shrinks is read again from the start.
-    #[test]
-    fn a_tail_gives_complete_rows_once() {
-        let path = std::env::temp_dir().join(format!("dash-tail-{}.csv", std::process::id()));
-        std::fs::write(&path, "a,b\n1,2\n3,").unwrap();
-        let mut tail = Tail::default();
-        let (reset, header, rows) = tail.read(&path).unwrap();
-        assert!(reset);
-        assert_eq!(header, ["a", "b"]);
-        assert_eq!(rows, [["1", "2"]]);
-        assert_eq!(tail.read(&path), None, "the half row waits");
-        std::fs::write(&path, "a,b\n1,2\n3,4\n5,6\n").unwrap();
-        let (reset, _, rows) = tail.read(&path).unwrap();
-        assert!(!reset);
-        assert_eq!(rows, [["3", "4"], ["5", "6"]]);
-        std::fs::write(&path, "a,b,c\n1,2,\n").unwrap();
-        let (reset, header, rows) = tail.read(&path).unwrap();
-        assert!(reset, "a shorter file is new");
-        assert_eq!(header, ["a", "b", "c"]);
-        assert_eq!(rows, [["1", "2", ""]]);
-        std::fs::remove_file(path).unwrap();
-    }
 
     /// A busy port is one line without `next_free`, and the next port with it.
     #[test]

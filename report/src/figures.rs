@@ -55,6 +55,11 @@ impl Table {
         Ok(Table { header, rows })
     }
 
+    /// A table of `header` and `rows` (read elsewhere, as by [`crate::tail::Tail`]).
+    pub fn new(header: Vec<String>, rows: Vec<Vec<String>>) -> Table {
+        Table { header, rows }
+    }
+
     /// The index of column `name`.
     pub fn column(&self, name: &str) -> Result<usize, ReportError> {
         self.header

@@ -9,6 +9,8 @@
 //!   and 9), from the runs' storage.csv and eval.csv;
 //! - [`rliable`]: the interquartile mean over seeds and its stratified-bootstrap interval, as
 //!   rliable computes them, beside mean ± std in the summary;
+//! - [`tail`]: a run's CSV file read as it grows, the new whole rows at each look (for the
+//!   live page and the TensorBoard log);
 //! - [`tensorboard`]: the same CSV files as TensorBoard event files in `tb/` (the supervisor
 //!   keeps them up to date during a run; `actor plot` writes them on demand);
 //! - [`error`]: [`ReportError`], what can go wrong, one line naming the file.
@@ -20,6 +22,7 @@ pub mod paper;
 pub mod plot;
 pub mod rliable;
 pub mod summary;
+pub mod tail;
 pub mod tensorboard;
 
 pub use error::ReportError;

@@ -22,6 +22,7 @@ use std::time::{SystemTime, UNIX_EPOCH};
 
 use crate::error::{ReportError, io};
 use crate::figures::Table;
+use crate::tail::Tail;
 use proto::run_files::{EVAL_CSV, LEARNER_CSV, STORAGE_CSV};
 
 /// The folder of a run's event files.
@@ -267,8 +268,10 @@ pub struct EventLog {
     run_dir: PathBuf,
     path: PathBuf,
     file: File,
-    /// Rows of learner.csv, storage.csv and eval.csv already written.
-    done: [usize; 3],
+    /// Where the reading of learner.csv, storage.csv and eval.csv stands.
+    tails: [Tail; 3],
+    /// Their rows already written as events.
+    written: [usize; 3],
 }
 
 impl EventLog {
@@ -296,7 +299,8 @@ impl EventLog {
             run_dir: run_dir.to_path_buf(),
             path,
             file,
-            done: [0; 3],
+            tails: Default::default(),
+            written: [0; 3],
         };
         let mut first = record(&event(time, 0, &What::FileVersion));
         let manifest = proto::manifest::manifest_path(run_dir);
@@ -329,12 +333,19 @@ impl EventLog {
         let mut bytes = Vec::new();
         let mut events = 0;
         for (k, file) in [LEARNER_CSV, STORAGE_CSV, EVAL_CSV].into_iter().enumerate() {
-            let path = self.run_dir.join(file);
-            if !path.exists() {
+            let Some(chunk) = self.tails[k].read(&self.run_dir.join(file)) else {
                 continue;
-            }
-            let table = Table::read(&path)?;
-            let from = self.done[k].min(table.rows().len());
+            };
+            // A file read again from its start (rewritten with new columns) holds the rows
+            // already written first.
+            let n = chunk.rows.len();
+            let from = if chunk.reset {
+                self.written[k].min(n)
+            } else {
+                0
+            };
+            self.written[k] = if chunk.reset { n } else { self.written[k] + n };
+            let table = Table::new(chunk.header, chunk.rows);
             let rows = match k {
                 0 => learner_events(&table, from),
                 1 => storage_events(&table, from),
@@ -344,7 +355,6 @@ impl EventLog {
                 bytes.extend(record(&event(wall_time, step, &What::Summary(values))));
                 events += 1;
             }
-            self.done[k] = table.rows().len();
         }
         if !bytes.is_empty() {
             self.write(&bytes)?;
