@@ -12,7 +12,7 @@ use candle_core::{Device, Tensor};
 use model::{LstmState, Policy};
 use proto::rollout::Outcome;
 use proto::rows::{EvalRow, rounded};
-use proto::run_files::{CsvFile, latest_checkpoint, updates_of};
+use proto::run_files::{latest_checkpoint, updates_of};
 use proto::{Action, MapName, STACK_BYTES};
 use serde::Serialize;
 
@@ -340,11 +340,11 @@ impl Evaluation {
 /// an older file the columns it lacks.
 pub fn record(run_dir: &Path, map: MapName, evaluation: &Evaluation) -> Result<()> {
     let path = run_dir.join(proto::run_files::EVAL_CSV);
-    let header = EvalRow::header(map);
-    if path.exists() && proto::run_files::upgrade_csv_columns(&path, &header)? {
+    let (mut csv, upgraded) = proto::run_files::continue_csv(&path, &EvalRow::header(map))?;
+    if upgraded {
         tracing::info!("{}: added the columns of this version", path.display());
     }
-    CsvFile::open(&path, &header)?.append_rows(&[evaluation.csv_row()])?;
+    csv.append_rows(&[evaluation.csv_row()])?;
     Ok(())
 }
 

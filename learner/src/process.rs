@@ -248,17 +248,15 @@ fn write_checkpoint(
 }
 
 fn open_csv(path: &Path, resume: bool) -> Result<CsvFile> {
-    let fresh = !resume || !path.exists();
-    if !fresh
-        && proto::run_files::upgrade_csv_columns(path, &header::<LearnerRow>())
-            .context("cannot continue learner.csv")?
-    {
-        info!("{}: added the columns of this version", path.display());
-    }
-    if fresh {
+    if !resume {
         File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
     }
-    Ok(CsvFile::open(path, &header::<LearnerRow>())?)
+    let (csv, upgraded) = proto::run_files::continue_csv(path, &header::<LearnerRow>())
+        .context("cannot continue learner.csv")?;
+    if upgraded {
+        info!("{}: added the columns of this version", path.display());
+    }
+    Ok(csv)
 }
 
 /// The learner's iceoryx2 ports, opened together (the node last, so it outlives them).

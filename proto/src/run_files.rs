@@ -193,6 +193,19 @@ mod tests {
         assert!(e.to_string().starts_with("cannot write /dev/full: "), "{e}");
     }
 
+    /// A file that cannot be opened for appending keeps the OS's error as its cause, so a
+    /// full disk is still told (here a directory stands where the file should be).
+    #[test]
+    fn continuing_a_file_that_cannot_be_opened_keeps_the_cause() {
+        let dir = std::env::temp_dir().join(format!("lsa-continue-{}", std::process::id()));
+        std::fs::create_dir_all(dir.join("x.csv")).unwrap();
+        let e = continue_csv(&dir.join("x.csv"), "a,b").unwrap_err();
+        let cause = std::error::Error::source(&e).expect("a cause");
+        assert!(cause.to_string().contains("x.csv"), "{cause}");
+        assert!(cause.downcast_ref::<std::io::Error>().is_some());
+        std::fs::remove_dir_all(dir).unwrap();
+    }
+
     #[test]
     fn rows_are_appended_after_one_header() {
         let dir = std::env::temp_dir().join(format!("lsa-csvfile-{}", std::process::id()));
@@ -244,9 +257,13 @@ mod tests {
     }
 }
 
-/// Why a CSV file of a run could not be brought to this version's columns.
+/// Why a CSV file of a run could not be brought to this version's columns, or opened.
 #[derive(Debug, thiserror::Error)]
 pub enum CsvUpgradeError {
+    /// The file could not be opened for appending; the cause names it and, as its source,
+    /// keeps its kind (a full disk is told by it).
+    #[error("cannot append to it")]
+    Open(#[source] std::io::Error),
     /// The file could not be read or rewritten.
     #[error("cannot rewrite {}: {source}", path.display())]
     Io {
@@ -266,6 +283,16 @@ pub enum CsvUpgradeError {
         /// The column.
         column: String,
     },
+}
+
+/// Opens the run's CSV file `path` to append rows under `header`: a new or empty file gets the
+/// header, one written by an older version first gains this version's columns (see
+/// [`upgrade_csv_columns`]). Returns the file and whether its columns were added.
+pub fn continue_csv(path: &Path, header: &str) -> Result<(CsvFile, bool), CsvUpgradeError> {
+    let written = std::fs::metadata(path).is_ok_and(|m| m.is_file() && m.len() > 0);
+    let upgraded = written && upgrade_csv_columns(path, header)?;
+    let csv = CsvFile::open(path, header).map_err(CsvUpgradeError::Open)?;
+    Ok((csv, upgraded))
 }
 
 /// Rewrites the CSV file `path` written with fewer columns (by an older version) under

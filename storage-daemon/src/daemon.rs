@@ -437,14 +437,11 @@ fn distribution(state: &State, revision: u64, run_id: u64) -> QueryingDistributi
 }
 
 fn open_csv(path: &Path) -> Result<CsvFile> {
-    let columns = header::<StorageRow>();
-    let fresh = !path.exists() || std::fs::metadata(path)?.len() == 0;
-    // A file of an earlier version gains this one's columns (empty in its rows); one with a
-    // column this version does not write is refused.
-    if !fresh && proto::run_files::upgrade_csv_columns(path, &columns)? {
+    let (csv, upgraded) = proto::run_files::continue_csv(path, &header::<StorageRow>())?;
+    if upgraded {
         info!("{}: added the columns of this version", path.display());
     }
-    Ok(CsvFile::open(path, &columns)?)
+    Ok(csv)
 }
 
 fn report(state: &State, csv: &mut CsvFile, batches_per_second: f64) -> Result<()> {
