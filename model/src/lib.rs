@@ -16,11 +16,13 @@ mod fused;
 pub mod init;
 mod kernels;
 mod lstm;
+pub mod ngu;
 pub mod policy;
 pub mod runtime;
 pub mod tensor_ops;
 
 pub use init::SeededInit;
+pub use ngu::{FrameStats, Ngu};
 pub use policy::{EpisodeOutput, LstmState, ModelConfig, Policy, StepOutput};
 
 #[cfg(any(test, feature = "test-support"))]

@@ -121,14 +121,27 @@ pub struct Policy {
     params: Vec<(String, Tensor)>,
 }
 
-/// Collects every parameter the network takes from its `VarBuilder`, in order, with its name.
-struct Registry<'a> {
-    vb: VarBuilder<'a>,
-    params: Vec<(String, Tensor)>,
+/// Collects every parameter a network takes from its `VarBuilder`, in order, with its name.
+pub(crate) struct Registry<'a> {
+    pub(crate) vb: VarBuilder<'a>,
+    pub(crate) params: Vec<(String, Tensor)>,
 }
 
-impl Registry<'_> {
-    fn get(&mut self, prefix: &str, name: &str, shape: &[usize], init: Init) -> Result<Tensor> {
+impl<'a> Registry<'a> {
+    pub(crate) fn new(vb: VarBuilder<'a>) -> Registry<'a> {
+        Registry {
+            vb,
+            params: Vec::new(),
+        }
+    }
+
+    pub(crate) fn get(
+        &mut self,
+        prefix: &str,
+        name: &str,
+        shape: &[usize],
+        init: Init,
+    ) -> Result<Tensor> {
         let t = self
             .vb
             .pp(prefix)
@@ -139,7 +152,7 @@ impl Registry<'_> {
 
     /// PyTorch's default for weights and biases of linear and conv layers:
     /// U(−1/√fan_in, 1/√fan_in).
-    fn fan_in(fan_in: usize) -> Init {
+    pub(crate) fn fan_in(fan_in: usize) -> Init {
         let bound = 1.0 / (fan_in as f64).sqrt();
         Init::Uniform {
             lo: -bound,
@@ -147,7 +160,7 @@ impl Registry<'_> {
         }
     }
 
-    fn linear(&mut self, prefix: &str, inputs: usize, outputs: usize) -> Result<Linear> {
+    pub(crate) fn linear(&mut self, prefix: &str, inputs: usize, outputs: usize) -> Result<Linear> {
         let init = Self::fan_in(inputs);
         let w = self.get(prefix, "weight", &[outputs, inputs], init)?;
         let b = self.get(prefix, "bias", &[outputs], init)?;
@@ -160,10 +173,7 @@ impl Policy {
     /// network takes PyTorch's default initialisation from the hints given here; use
     /// [`crate::init::SeededInit`] for a deterministic one.
     pub fn new(config: &ModelConfig, vb: VarBuilder) -> Result<Policy> {
-        let mut reg = Registry {
-            vb,
-            params: Vec::new(),
-        };
+        let mut reg = Registry::new(vb);
         let mut convs = Vec::with_capacity(4);
         let mut in_channels = STACK_CHANNELS;
         for (i, &out_channels) in config.conv_channels.iter().enumerate() {
