@@ -12,6 +12,7 @@ pub mod bench;
 pub mod cli;
 pub mod eval;
 pub mod ipc_bench;
+pub mod novelty;
 pub mod picture;
 pub mod random_agent;
 pub mod signals;
