@@ -11,6 +11,12 @@
 //! others' running episodes continue under them); each rollout carries the version of the
 //! weights it began with.
 //!
+//! With `--method ngu` the actor also runs NGU's networks (broadcast in the same weights
+//! message, after the policy's): after every step of a policy episode one batched pass gives
+//! each new state's embedding and RND error, and [`crate::novelty`] turns them into the
+//! step's intrinsic reward, which travels in the rollout; the episode's first observation seeds
+//! its memory. The progress line gives that pass's cost per step beside the policy's.
+//!
 //! Nothing is published into the void: a channel with no reader (daemon or learner not up, or
 //! restarting) makes the actor wait, saying so once, until the reader is back; a full queue
 //! makes it wait too (iceoryx2 blocks the publisher), and both waits are counted in the
@@ -23,7 +29,7 @@ use candle_core::{Device, Tensor};
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::PortFactory;
-use model::{LstmState, ModelConfig, Policy, SeededInit};
+use model::{LstmState, ModelConfig, Ngu, Policy, SeededInit};
 use proto::episode::EpisodeResult;
 use proto::goal::GoalState;
 use proto::querying::QueryingDistribution;
@@ -37,6 +43,7 @@ use rand_core::Rng;
 use rand_pcg::Pcg64Mcg;
 use tracing::{info, warn};
 
+use crate::novelty::{self, EpisodicMemory, NoveltyStats};
 use sim::{Env, seeded_rng, uniform, uniform_index};
 
 /// What `actor run` is told.
@@ -55,6 +62,8 @@ pub struct ActOptions {
     /// The run's id: the weights and querying distributions of another run are refused, and
     /// every message sent carries it.
     pub run_id: u64,
+    /// Compute NGU's intrinsic reward (`--method ngu`).
+    pub ngu: bool,
 }
 
 /// One simulator and the episode it is playing.
@@ -65,6 +74,8 @@ struct Slot {
     random: bool,
     steps: usize,
     rewards: [f32; MAX_EPISODE_STEPS],
+    intrinsic: [f32; MAX_EPISODE_STEPS],
+    memory: EpisodicMemory,
     actions: [u8; MAX_EPISODE_STEPS],
     stacks: Vec<u8>,
     h: Vec<f32>,
@@ -82,7 +93,33 @@ struct Progress {
     policy_episodes: u64,
     inference_s: f64,
     inferences: u64,
+    bonus_s: f64,
     blocked_s: f64,
+}
+
+/// NGU's networks and the actor's running statistics of the bonus.
+struct NguActing {
+    nets: Ngu,
+    stats: NoveltyStats,
+}
+
+impl NguActing {
+    /// The embeddings and RND errors of the current observations of `which` slots.
+    fn pass(&self, slots: &[Slot], which: &[usize]) -> Result<(Vec<Vec<f32>>, Vec<f32>)> {
+        let stacks = observations(slots, which, &Device::Cpu)?;
+        let embeddings = self.nets.embed(&stacks)?.to_vec2::<f32>()?;
+        let errors = self.nets.rnd_errors(&stacks)?.to_vec1::<f32>()?;
+        Ok((embeddings, errors))
+    }
+}
+
+/// The current observations of `which` slots as one `[B, 16, 42, 42]` batch.
+fn observations(slots: &[Slot], which: &[usize], device: &Device) -> Result<Tensor> {
+    let mut stacks = Vec::with_capacity(which.len() * STACK_BYTES);
+    for &k in which {
+        stacks.extend_from_slice(slots[k].env.observation());
+    }
+    Ok(Tensor::from_vec(stacks, (which.len(), 16, 42, 42), device)?)
 }
 
 type Pub<T> = iceoryx2::port::publisher::Publisher<ipc::Service, T, ()>;
@@ -186,6 +223,16 @@ pub fn run(options: ActOptions) -> Result<()> {
         &config,
         SeededInit::inference_builder(options.seed, &device),
     )?;
+    let mut ngu = if options.ngu {
+        Some(NguActing {
+            nets: Ngu::new(options.seed, &device, false)?,
+            stats: NoveltyStats::default(),
+        })
+    } else {
+        None
+    };
+    let n_policy = policy.n_params();
+    let n_values = n_policy + ngu.as_ref().map_or(0, |n| n.nets.n_values());
     let mut weights_version = 0u64;
     let mut rng = seeded_rng(options.seed, 1_000_000 + u64::from(options.actor_id));
     let mut slots: Vec<Slot> = (0..options.envs)
@@ -200,6 +247,8 @@ pub fn run(options: ActOptions) -> Result<()> {
                 random: true,
                 steps: 0,
                 rewards: [0.0; MAX_EPISODE_STEPS],
+                intrinsic: [0.0; MAX_EPISODE_STEPS],
+                memory: EpisodicMemory::default(),
                 actions: [0; MAX_EPISODE_STEPS],
                 stacks: vec![0; MAX_EPISODE_STEPS * STACK_BYTES],
                 h: vec![0.0; config.lstm],
@@ -214,11 +263,16 @@ pub fn run(options: ActOptions) -> Result<()> {
     let mut since = Instant::now();
     let mut said_waiting = false;
     info!(
-        "actor {} on {} with {} env(s), {} parameters",
+        "actor {} on {} with {} env(s), {} parameters{}",
         options.actor_id,
         options.map,
         options.envs,
-        policy.n_params()
+        n_policy,
+        if ngu.is_some() {
+            format!(", NGU's bonus on ({} more values)", n_values - n_policy)
+        } else {
+            String::new()
+        }
     );
 
     let mut refused_querying = Refusals::new("querying distribution");
@@ -265,9 +319,24 @@ pub fn run(options: ActOptions) -> Result<()> {
                     warn!("{line}");
                 }
             } else {
+                let flat = sample.payload();
+                if flat.len() != n_values {
+                    bail!(
+                        "the learner's weights have {} values, this actor's networks {n_values} \
+                         (the policy's {n_policy}{}): do the learner and the actors run the same \
+                         --method?",
+                        flat.len(),
+                        if ngu.is_some() { " and NGU's" } else { "" }
+                    );
+                }
                 policy
-                    .import_flat(sample.payload())
+                    .import_flat(&flat[..n_policy])
                     .context("the learner's weights do not fit this network")?;
+                if let Some(ngu) = &ngu {
+                    ngu.nets
+                        .import_flat(&flat[n_policy..])
+                        .context("the learner's NGU weights do not fit its networks")?;
+                }
                 if weights_version == 0 {
                     info!(
                         "received the learner's weights (version {}, {} updates)",
@@ -279,7 +348,8 @@ pub fn run(options: ActOptions) -> Result<()> {
         }
         // Start episodes where none is running.
         let mut need_weights = false;
-        for slot in slots.iter_mut().filter(|s| !s.active) {
+        let mut started = Vec::new();
+        for (k, slot) in slots.iter_mut().enumerate().filter(|(_, s)| !s.active) {
             let warming = dist.warming_up != 0;
             if !warming && weights_version == 0 {
                 need_weights = true;
@@ -297,7 +367,20 @@ pub fn run(options: ActOptions) -> Result<()> {
             slot.steps = 0;
             slot.h.fill(0.0);
             slot.c.fill(0.0);
+            slot.intrinsic.fill(0.0);
             slot.active = true;
+            if !warming {
+                started.push(k);
+            }
+        }
+        // NGU: each new policy episode's memory starts with its first state.
+        if let (Some(ngu), false) = (&ngu, started.is_empty()) {
+            let t0 = Instant::now();
+            let embeddings = ngu.nets.embed(&observations(&slots, &started, &device)?)?;
+            for (&k, e) in started.iter().zip(embeddings.to_vec2::<f32>()?) {
+                slots[k].memory.start(&e);
+            }
+            progress.bonus_s += t0.elapsed().as_secs_f64();
         }
         if need_weights && weights_version == 0 {
             if !said_waiting {
@@ -331,6 +414,7 @@ pub fn run(options: ActOptions) -> Result<()> {
             progress.inference_s += started.elapsed().as_secs_f64();
             progress.inferences += 1;
         }
+        let mut ended = Vec::new();
         for k in 0..slots.len() {
             if !slots[k].active {
                 continue;
@@ -350,19 +434,47 @@ pub fn run(options: ActOptions) -> Result<()> {
             slot.steps += 1;
             progress.steps += 1;
             if let Some(outcome) = result.outcome {
-                match finish(&ports, &options, &mut slots[k], outcome, &mut progress) {
-                    Ok(()) => {}
-                    Err(Ended::Stopped) => return Ok(()),
-                    Err(Ended::SendFailed(why)) => bail!(why),
-                }
+                ended.push((k, outcome));
+            }
+        }
+        // NGU: the bonus of each policy step is that of the state it led to.
+        if let (Some(ngu), false) = (&mut ngu, policy_slots.is_empty()) {
+            let t0 = Instant::now();
+            let (embeddings, errors) = ngu.pass(&slots, &policy_slots)?;
+            for ((&k, e), err) in policy_slots.iter().zip(&embeddings).zip(errors) {
+                let slot = &mut slots[k];
+                let b = novelty::bonus(
+                    &mut slot.memory,
+                    e,
+                    f64::from(err),
+                    &mut ngu.stats,
+                    &novelty::NGU,
+                );
+                slot.intrinsic[slot.steps - 1] = b.intrinsic as f32;
+            }
+            progress.bonus_s += t0.elapsed().as_secs_f64();
+        }
+        for (k, outcome) in ended {
+            match finish(&ports, &options, &mut slots[k], outcome, &mut progress) {
+                Ok(()) => {}
+                Err(Ended::Stopped) => return Ok(()),
+                Err(Ended::SendFailed(why)) => bail!(why),
             }
         }
 
         if since.elapsed() >= Duration::from_secs(5) {
             let secs = since.elapsed().as_secs_f64();
+            let bonus = if ngu.is_some() {
+                format!(
+                    ", NGU bonus {:.2} ms/step",
+                    1e3 * progress.bonus_s / progress.inferences.max(1) as f64
+                )
+            } else {
+                String::new()
+            };
             info!(
                 "{:.1} episodes/s, {:.0} steps/s, training success {:.1}% of {}, weights \
-                 version {weights_version}, inference {:.2} ms/step, waited {:.1} s{}",
+                 version {weights_version}, inference {:.2} ms/step{bonus}, waited {:.1} s{}",
                 progress.episodes as f64 / secs,
                 progress.steps as f64 / secs,
                 100.0 * progress.successes as f64 / progress.policy_episodes.max(1) as f64,
@@ -410,17 +522,15 @@ fn act(
     rng: &mut Pcg64Mcg,
 ) -> Result<Vec<usize>> {
     let b = which.len();
-    let mut stacks = Vec::with_capacity(b * STACK_BYTES);
     let mut instructions = Vec::with_capacity(b);
     let mut h = Vec::with_capacity(b * config.lstm);
     let mut c = Vec::with_capacity(b * config.lstm);
     for &k in which {
-        stacks.extend_from_slice(slots[k].env.observation());
         instructions.push(slots[k].instruction);
         h.extend_from_slice(&slots[k].h);
         c.extend_from_slice(&slots[k].c);
     }
-    let stacks = Tensor::from_vec(stacks, (b, 16, 42, 42), device)?;
+    let stacks = observations(slots, which, device)?;
     let instructions = Tensor::from_vec(instructions, b, device)?;
     let state = LstmState {
         h: Tensor::from_vec(h, (b, config.lstm), device)?,
@@ -504,6 +614,7 @@ fn finish(
                         instruction,
                         steps: steps as u32,
                         rewards: slot.rewards,
+                        intrinsic: slot.intrinsic,
                         actions: slot.actions,
                         outcome: outcome as u8,
                     };

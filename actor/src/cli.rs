@@ -161,6 +161,14 @@ pub struct ActArgs {
     /// of another run on this prefix are refused.
     #[arg(long, default_value = "0", value_parser = proto::usage::parse_run_id)]
     pub run_id: u64,
+    /// The run's method: with `ngu` the actor computes NGU's intrinsic reward of every step
+    /// (the other methods act alike).
+    #[arg(long, default_value = "lsa", value_parser = parse_method)]
+    pub method: String,
+}
+
+fn parse_method(name: &str) -> Result<String, String> {
+    proto::methods::check_method(name).map(str::to_string)
 }
 
 /// `actor random`.
@@ -368,6 +376,7 @@ pub fn run(cli: Cli) -> Result<()> {
                 envs: args.envs as usize,
                 seed: args.seed,
                 run_id: args.run_id,
+                ngu: proto::methods::uses_ngu(&args.method),
             })?
         }
         Command::Bench(args) => {

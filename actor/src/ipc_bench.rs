@@ -140,6 +140,7 @@ pub fn child(role: &str, prefix: &str, socket: Option<&str>, rounds: usize) -> R
                     instruction: 0,
                     steps: MAX_EPISODE_STEPS as u32,
                     rewards: [-0.01; MAX_EPISODE_STEPS],
+                    intrinsic: [0.0; MAX_EPISODE_STEPS],
                     actions: [0; MAX_EPISODE_STEPS],
                     outcome: 0,
                 };

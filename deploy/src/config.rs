@@ -19,8 +19,8 @@ pub struct Flags {
     /// (2 targets, 256x256: a quick check).
     #[arg(long)]
     pub map: Option<String>,
-    /// lsa (default), gdan, a5c, a3c, or an ablation row: uniform-sampling, a5c-sampling,
-    /// adaptive-sampling, a5c-querying, active-querying.
+    /// lsa (default), gdan, a5c, a3c, ngu (A3C + NGU), or an ablation row: uniform-sampling,
+    /// a5c-sampling, adaptive-sampling, a5c-querying, active-querying.
     #[arg(long)]
     pub method: Option<String>,
     /// Stop after N learner updates (default 400000, the paper's L-SA budget; 0: until
@@ -451,6 +451,8 @@ impl RunConfig {
             &self.envs.to_string(),
             "--seed",
             &self.seed.to_string(),
+            "--method",
+            &self.method,
         ]
         .map(str::to_string)
         .to_vec()
@@ -663,7 +665,7 @@ mod tests {
         assert_eq!(
             c.actor_args(1).join(" "),
             "run --prefix p --run-id 00000000000000ab --map studio-2n2h --actor-id 1 --envs 1 \
-             --seed 3"
+             --seed 3 --method lsa"
         );
         assert_eq!(
             c.eval_args(true).join(" "),

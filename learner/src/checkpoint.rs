@@ -2,12 +2,14 @@
 //! moments, and the counters and settings in its metadata. Written atomically (temporary file,
 //! fsync, rename, fsync of the directory), so a crash leaves the previous checkpoint intact.
 //!
-//! Tensor names: each parameter under its [`Policy::params`] name, its moments under
-//! `amsgrad.m.<name>`, `amsgrad.v.<name>` and `amsgrad.v_max.<name>`. Metadata: `format`,
-//! `map`, `updates`, `episodes`, `weights_version`, `optimizer_steps`, `lr`, `beta1`, `beta2`,
-//! `eps`, and `crc32`: the CRC-32 of every tensor's name and bytes in name order, so a flipped
-//! byte anywhere in the data is refused rather than trained on. Files of the previous format
-//! (`lsa-learner-1`, no checksum) are still read.
+//! Tensor names: each trained parameter under its [`Trainer::params`] name, its moments under
+//! `amsgrad.m.<name>`, `amsgrad.v.<name>` and `amsgrad.v_max.<name>`. With NGU, also the RND
+//! target and the normalisation (`ngu.rnd_target.*`, `ngu.obs.*`, no moments) and the frame
+//! statistics (`ngu.frames.mean`, `ngu.frames.var`, in f64, their count in the metadata's
+//! `ngu_frames`). Metadata: `format`, `map`, `updates`, `episodes`, `weights_version`,
+//! `optimizer_steps`, `lr`, `beta1`, `beta2`, `eps`, and `crc32`: the CRC-32 of every tensor's
+//! name and bytes in name order, so a flipped byte anywhere in the data is refused rather than
+//! trained on. Files of the previous format (`lsa-learner-1`, no checksum) are still read.
 
 use std::collections::HashMap;
 use std::fs::File;
@@ -17,9 +19,11 @@ use std::path::{Path, PathBuf};
 use safetensors::tensor::{Dtype, TensorView};
 
 use crate::optim::{AmsGrad, AmsGradConfig, Moments};
-use model::Policy;
+use crate::train::Trainer;
+use model::FrameStats;
 use model::checkpoint::{Checkpoint, checksum, read_bytes};
 pub use model::checkpoint::{CheckpointError, Counters, FORMAT};
+use proto::{FRAME_CHANNELS, OBS_HEIGHT, OBS_WIDTH};
 
 fn to_bytes(values: &[f32]) -> Vec<u8> {
     values.iter().flat_map(|v| v.to_le_bytes()).collect()
@@ -33,11 +37,18 @@ fn moment_names(name: &str) -> [String; 3] {
     ]
 }
 
-/// Writes `policy`, `optimizer` and `counters` for `map` to `path`, atomically.
+const FRAMES_MEAN: &str = "ngu.frames.mean";
+const FRAMES_VAR: &str = "ngu.frames.var";
+const FRAME_SHAPE: [usize; 3] = [FRAME_CHANNELS, OBS_HEIGHT, OBS_WIDTH];
+
+fn values(t: &candle_core::Tensor) -> candle_core::Result<Vec<f32>> {
+    t.flatten_all()?.to_vec1::<f32>()
+}
+
+/// Writes `trainer`'s networks and optimiser and `counters` for `map` to `path`, atomically.
 pub fn save(
     path: &Path,
-    policy: &Policy,
-    optimizer: &AmsGrad,
+    trainer: &Trainer,
     counters: &Counters,
     map: &str,
 ) -> Result<(), CheckpointError> {
@@ -45,15 +56,14 @@ pub fn save(
         path: path.to_path_buf(),
         reason,
     };
+    let optimizer = &trainer.optimizer;
     let mut tensors: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
+    let mut f64_tensors: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
     let moments = optimizer
         .moments()
         .map_err(|e| corrupt(format!("reading the optimiser state: {e}")))?;
-    for ((name, t), moments) in policy.params().iter().zip(&moments) {
-        let values = t
-            .flatten_all()
-            .and_then(|t| t.to_vec1::<f32>())
-            .map_err(|e| corrupt(e.to_string()))?;
+    for ((name, t), moments) in trainer.params().iter().zip(&moments) {
+        let values = values(t).map_err(|e| corrupt(e.to_string()))?;
         let shape = t.dims().to_vec();
         tensors.push((name.clone(), shape.clone(), to_bytes(&values)));
         let [m, v, v_max] = moment_names(name);
@@ -62,7 +72,7 @@ pub fn save(
         tensors.push((v_max, shape, to_bytes(&moments.v_max)));
     }
     let config = optimizer.config();
-    let metadata: HashMap<String, String> = [
+    let mut metadata: HashMap<String, String> = [
         ("format", FORMAT.to_string()),
         ("map", map.to_string()),
         ("updates", counters.updates.to_string()),
@@ -73,22 +83,40 @@ pub fn save(
         ("beta1", config.beta1.to_string()),
         ("beta2", config.beta2.to_string()),
         ("eps", config.eps.to_string()),
-        (
-            "crc32",
-            checksum(
-                tensors
-                    .iter()
-                    .map(|(name, _, bytes)| (name.as_str(), bytes.as_slice())),
-            ),
-        ),
     ]
     .into_iter()
     .map(|(k, v)| (k.to_string(), v))
     .collect();
-    let views = tensors
-        .iter()
-        .map(|(name, shape, bytes)| {
-            TensorView::new(Dtype::F32, shape.clone(), bytes).map(|view| (name.as_str(), view))
+    if let Some(ngu) = &trainer.ngu {
+        for (name, t) in ngu.nets.fixed() {
+            let values = values(t).map_err(|e| corrupt(e.to_string()))?;
+            tensors.push((name.clone(), t.dims().to_vec(), to_bytes(&values)));
+        }
+        let f64_bytes = |v: &[f64]| v.iter().flat_map(|x| x.to_le_bytes()).collect();
+        let frames = &ngu.frames;
+        f64_tensors.push((
+            FRAMES_MEAN.into(),
+            FRAME_SHAPE.to_vec(),
+            f64_bytes(&frames.mean),
+        ));
+        f64_tensors.push((
+            FRAMES_VAR.into(),
+            FRAME_SHAPE.to_vec(),
+            f64_bytes(&frames.var),
+        ));
+        metadata.insert("ngu_frames".into(), frames.count.to_string());
+    }
+    let all = || {
+        let f32s = tensors.iter().map(|t| (t, Dtype::F32));
+        f32s.chain(f64_tensors.iter().map(|t| (t, Dtype::F64)))
+    };
+    metadata.insert(
+        "crc32".into(),
+        checksum(all().map(|((name, _, bytes), _)| (name.as_str(), bytes.as_slice()))),
+    );
+    let views = all()
+        .map(|((name, shape, bytes), dtype)| {
+            TensorView::new(dtype, shape.clone(), bytes).map(|view| (name.as_str(), view))
         })
         .collect::<Result<Vec<_>, _>>()
         .map_err(|e| corrupt(e.to_string()))?;
@@ -121,13 +149,21 @@ fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     File::open(dir)?.sync_all()
 }
 
-/// Reads the checkpoint at `path` for `map`: overwrites `policy`'s parameters in place and
-/// returns the optimiser and counters. Nothing is changed when the file is unusable.
-pub fn load(
-    path: &Path,
-    policy: &Policy,
-    map: &str,
-) -> Result<(AmsGrad, Counters), CheckpointError> {
+/// What a checkpoint gives a trainer besides its networks' values.
+#[derive(Debug)]
+pub struct Loaded {
+    /// The optimiser, moments included.
+    pub optimizer: AmsGrad,
+    /// The frame statistics (NGU only).
+    pub frames: Option<FrameStats>,
+    /// The counters.
+    pub counters: Counters,
+}
+
+/// Reads the checkpoint at `path` for `map` into `trainer`'s networks (in place) and returns
+/// the rest of its state. Nothing is changed when the file is unusable, or lacks a network
+/// `trainer` has (NGU's, say).
+pub fn load(path: &Path, trainer: &Trainer, map: &str) -> Result<Loaded, CheckpointError> {
     let bytes = read_bytes(path)?;
     let file = Checkpoint::parse(path, &bytes, map)?;
     let counters = file.counters()?;
@@ -138,10 +174,12 @@ pub fn load(
         beta2: file.real("beta2")?,
         eps: file.real("eps")?,
     };
-    let params = file.params_for(policy)?;
+    let params = trainer.params();
+    let mut writes = Vec::new();
     let mut moments = Vec::new();
-    for (name, t) in policy.params() {
+    for (name, t) in &params {
         let shape = t.dims();
+        writes.push((t, file.tensor(name, shape)?));
         let [m, v, v_max] = moment_names(name);
         moments.push(Moments {
             m: file.tensor(&m, shape)?,
@@ -149,8 +187,25 @@ pub fn load(
             v_max: file.tensor(&v_max, shape)?,
         });
     }
-    file.overwrite(policy, &params)?;
-    Ok((AmsGrad::from_state(config, steps, moments), counters))
+    let mut frames = None;
+    if let Some(ngu) = &trainer.ngu {
+        for (name, t) in ngu.nets.fixed() {
+            writes.push((t, file.tensor(name, t.dims())?));
+        }
+        frames = Some(FrameStats {
+            count: file.number("ngu_frames")?,
+            mean: file.tensor_f64(FRAMES_MEAN, &FRAME_SHAPE)?,
+            var: file.tensor_f64(FRAMES_VAR, &FRAME_SHAPE)?,
+        });
+    }
+    for (t, values) in writes {
+        model::tensor_ops::overwrite(t, &values).map_err(|e| file.corrupt(e.to_string()))?;
+    }
+    Ok(Loaded {
+        optimizer: AmsGrad::from_state(config, steps, moments),
+        frames,
+        counters,
+    })
 }
 
 #[cfg(test)]
@@ -162,9 +217,9 @@ mod tests {
     use super::*;
     use crate::optim::AmsGradConfig;
     use crate::train::{Episode, Trainer};
-    use model::ModelConfig;
     use model::SeededInit;
     use model::testing::{policy, random_stacks};
+    use model::{ModelConfig, Policy};
 
     struct Dir(PathBuf);
 
@@ -210,14 +265,7 @@ mod tests {
             episodes: n,
             weights_version: n,
         };
-        save(
-            path,
-            &trainer.policy,
-            &trainer.optimizer,
-            &counters,
-            "studio",
-        )
-        .unwrap();
+        save(path, &trainer, &counters, "studio").unwrap();
         (trainer, counters)
     }
 
@@ -233,38 +281,84 @@ mod tests {
             episodes: 4,
             weights_version: 3,
         };
-        save(
-            &path,
-            &original.policy,
-            &original.optimizer,
-            &counters,
-            "studio",
-        )
-        .unwrap();
+        save(&path, &original, &counters, "studio").unwrap();
         assert!(!dir.0.join("learner.safetensors.tmp").exists());
 
-        let fresh = policy(2);
-        let (optimizer, loaded) = load(&path, &fresh, "studio").unwrap();
-        assert_eq!(loaded, counters);
-        assert_eq!(optimizer, original.optimizer);
-        let bits = |p: &Policy| -> Vec<u32> {
-            p.export_flat()
+        let mut resumed = Trainer::new(policy(2), AmsGradConfig::default());
+        let loaded = load(&path, &resumed, "studio").unwrap();
+        assert_eq!(loaded.counters, counters);
+        assert_eq!(loaded.optimizer, original.optimizer);
+        assert!(loaded.frames.is_none());
+        let bits = |t: &Trainer| -> Vec<u32> {
+            t.export_flat()
                 .unwrap()
                 .iter()
                 .map(|v| v.to_bits())
                 .collect()
         };
-        assert_eq!(bits(&fresh), bits(&original.policy));
+        assert_eq!(bits(&resumed), bits(&original));
 
-        let mut resumed = Trainer {
-            policy: fresh,
-            optimizer,
-            max_grad_norm: None,
-        };
+        resumed.optimizer = loaded.optimizer;
         step(&mut resumed);
         step(&mut original);
-        assert_eq!(bits(&resumed.policy), bits(&original.policy));
+        assert_eq!(bits(&resumed), bits(&original));
         assert_eq!(resumed.optimizer, original.optimizer);
+    }
+
+    fn ngu_trainer(seed: u64) -> Trainer {
+        let device = Device::Cpu;
+        let nets = model::Ngu::new(seed, &device, true).unwrap();
+        Trainer::with_ngu(policy(seed), nets, AmsGradConfig::default())
+    }
+
+    /// With NGU: its trained networks, their moments, the fixed target, the normalisation and
+    /// the frame statistics come back, and training on from them gives the same bits; an A3C
+    /// checkpoint does not resume an NGU trainer (it has no NGU networks).
+    #[test]
+    fn an_ngu_trainer_round_trips_and_resumes_bit_for_bit() {
+        let dir = Dir::new("ngu-round-trip");
+        let path = dir.0.join("learner.safetensors");
+        let mut original = ngu_trainer(1);
+        for _ in 0..2 {
+            original
+                .observe(&vec![90u8; 3 * proto::STACK_BYTES])
+                .unwrap();
+            step(&mut original);
+        }
+        let counters = Counters {
+            updates: 2,
+            episodes: 2,
+            weights_version: 3,
+        };
+        save(&path, &original, &counters, "studio").unwrap();
+        // The evaluator reads the policy alone out of it.
+        let greedy = model::checkpoint::load_policy(&path, &Device::Cpu).unwrap();
+        assert_eq!(
+            greedy.policy.export_flat().unwrap(),
+            original.policy.export_flat().unwrap()
+        );
+        let mut resumed = ngu_trainer(2);
+        let loaded = load(&path, &resumed, "studio").unwrap();
+        assert_eq!(loaded.counters, counters);
+        let frames = loaded.frames.unwrap();
+        assert_eq!(frames.count, 6);
+        assert_eq!(frames, original.ngu.as_ref().unwrap().frames);
+        assert_eq!(
+            resumed.export_flat().unwrap(),
+            original.export_flat().unwrap()
+        );
+        resumed.optimizer = loaded.optimizer;
+        resumed.ngu.as_mut().unwrap().frames = frames;
+        step(&mut resumed);
+        step(&mut original);
+        assert_eq!(
+            resumed.export_flat().unwrap(),
+            original.export_flat().unwrap()
+        );
+
+        saved_on_studio(&path, 3, 1);
+        let err = load(&path, &resumed, "studio").unwrap_err();
+        one_line(&err, &path, "no tensor ngu.embed.conv1.weight");
     }
 
     /// The evaluator's way in: the map comes from the file, the network is built for it and
@@ -282,14 +376,7 @@ mod tests {
             trainer.policy.export_flat().unwrap()
         );
 
-        save(
-            &path,
-            &trainer.policy,
-            &trainer.optimizer,
-            &counters,
-            "atlantis",
-        )
-        .unwrap();
+        save(&path, &trainer, &counters, "atlantis").unwrap();
         let err = model::checkpoint::load_policy(&path, &Device::Cpu)
             .err()
             .expect("an unknown map is refused");
@@ -325,13 +412,13 @@ mod tests {
         let old = safetensors::serialize(file.tensors(), Some(metadata)).unwrap();
         std::fs::write(&path, old).unwrap();
 
-        let target = policy(7);
-        let (optimizer, loaded) = load(&path, &target, "studio").unwrap();
-        assert_eq!(loaded, counters);
-        assert_eq!(optimizer, trainer.optimizer);
+        let target = Trainer::new(policy(7), AmsGradConfig::default());
+        let loaded = load(&path, &target, "studio").unwrap();
+        assert_eq!(loaded.counters, counters);
+        assert_eq!(loaded.optimizer, trainer.optimizer);
         assert_eq!(
             target.export_flat().unwrap(),
-            trainer.policy.export_flat().unwrap()
+            trainer.export_flat().unwrap()
         );
     }
 
@@ -339,29 +426,25 @@ mod tests {
     fn unusable_checkpoints_are_one_line_errors_naming_the_file() {
         let dir = Dir::new("errors");
         let path = dir.0.join("learner.safetensors");
-        let target = policy(3);
+        let target = Trainer::new(policy(3), AmsGradConfig::default());
         let before = target.export_flat().unwrap();
 
         let missing = load(&path, &target, "studio").unwrap_err();
         one_line(&missing, &path, "No such file");
 
         let trainer = trained(4, 1);
-        save(
-            &path,
-            &trainer.policy,
-            &trainer.optimizer,
-            &Counters::default(),
-            "studio",
-        )
-        .unwrap();
+        save(&path, &trainer, &Counters::default(), "studio").unwrap();
         let wrong_map = load(&path, &target, "maze-2n2h").unwrap_err();
         one_line(&wrong_map, &path, "for map studio, not maze-2n2h");
 
-        let six_targets = Policy::new(
-            &ModelConfig::paper(6),
-            SeededInit::var_builder(5, &Device::Cpu),
-        )
-        .unwrap();
+        let six_targets = Trainer::new(
+            Policy::new(
+                &ModelConfig::paper(6),
+                SeededInit::var_builder(5, &Device::Cpu),
+            )
+            .unwrap(),
+            AmsGradConfig::default(),
+        );
         let wrong_shape = load(&path, &six_targets, "studio").unwrap_err();
         one_line(&wrong_shape, &path, "embedding.weight has shape [4, 25]");
 

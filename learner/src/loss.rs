@@ -10,6 +10,9 @@ pub const ENTROPY_BETA: f64 = 0.01;
 pub const SUPCON_TEMPERATURE: f64 = 0.07;
 /// Weight η of the SupCon loss in the total.
 pub const SUPCON_ETA: f64 = 0.5;
+/// Weight β of NGU's intrinsic reward in the reward trained on, `r_e + β·r_i` (NGU's 0.3; the
+/// L-SA paper gives no value of its own).
+pub const NGU_BETA: f64 = 0.3;
 
 /// The A3C loss of one episode and its parts (each a scalar tensor, summed over the steps).
 #[derive(Debug, Clone)]

@@ -61,7 +61,8 @@ struct RunArgs {
     /// The map.
     #[arg(long, default_value = "studio-2n2h")]
     map: String,
-    /// The method; `a3c` trains without SupCon, every other one with it.
+    /// The method; `a3c` and `ngu` train without SupCon, every other one with it; `ngu` also
+    /// trains NGU's networks and on its intrinsic reward.
     #[arg(long, default_value = "lsa")]
     method: String,
     /// Stop after this many updates (0: until stopped).
@@ -120,6 +121,7 @@ fn learner_options(args: RunArgs) -> Result<(LearnerOptions, bool), String> {
             run_id: args.run_id,
             map,
             supcon: proto::methods::uses_supcon(&args.method),
+            ngu: proto::methods::uses_ngu(&args.method),
             supcon_batch: args.supcon_batch as usize,
             episodes_per_step: args.episodes_per_step as usize,
             max_grad_norm,

@@ -31,10 +31,11 @@ use serde::Serialize;
 use tracing::{info, warn};
 
 use crate::checkpoint::{self, Counters};
+use crate::loss::NGU_BETA;
 use crate::optim::AmsGradConfig;
 use crate::train::{Episode, SupconBatch, Trainer, UpdateStats};
 use model::runtime::DeviceKind;
-use model::{ModelConfig, Policy, SeededInit};
+use model::{ModelConfig, Ngu, Policy, SeededInit};
 
 /// What `learner run` is told.
 #[derive(Debug, Clone, Serialize)]
@@ -47,8 +48,10 @@ pub struct LearnerOptions {
     pub run_id: u64,
     /// The map.
     pub map: MapName,
-    /// Train with SupCon (every method but plain A3C).
+    /// Train with SupCon (every method but A3C and A3C + NGU).
     pub supcon: bool,
+    /// Train NGU's networks and on its intrinsic reward (`--method ngu`).
+    pub ngu: bool,
     /// Stacks per SupCon batch (SPEC: 80).
     pub supcon_batch: usize,
     /// Episodes folded into one optimizer step.
@@ -89,7 +92,12 @@ pub fn starting_point(options: &LearnerOptions, damaged: Damaged) -> Result<(Tra
     let config = ModelConfig::paper(options.map.targets().len());
     let device = options.device.open()?;
     let policy = Policy::new(&config, SeededInit::var_builder(options.seed, &device))?;
-    let mut trainer = Trainer::new(policy, AmsGradConfig::default());
+    let mut trainer = if options.ngu {
+        let nets = Ngu::new(options.seed, &device, true)?;
+        Trainer::with_ngu(policy, nets, AmsGradConfig::default())
+    } else {
+        Trainer::new(policy, AmsGradConfig::default())
+    };
     trainer.max_grad_norm = options.max_grad_norm;
     let checkpoints = list_checkpoints(&options.run_dir).with_context(|| {
         format!(
@@ -110,10 +118,14 @@ pub fn starting_point(options: &LearnerOptions, damaged: Damaged) -> Result<(Tra
         ),
         (None, false) => Ok((trainer, Counters::default())),
         (Some(_), true) => {
-            let (optimizer, counters) =
-                resume_from_newest_good(options, checkpoints, &trainer.policy, damaged)?;
-            trainer.optimizer = optimizer;
-            Ok((trainer, counters))
+            let loaded = resume_from_newest_good(options, checkpoints, &trainer, damaged)?;
+            trainer.optimizer = loaded.optimizer;
+            if let (Some(ngu), Some(frames)) = (&mut trainer.ngu, loaded.frames) {
+                let (mean, std) = frames.normalisation();
+                ngu.nets.set_normalisation(&mean, &std)?;
+                ngu.frames = frames;
+            }
+            Ok((trainer, loaded.counters))
         }
     }
 }
@@ -125,20 +137,20 @@ pub fn starting_point(options: &LearnerOptions, damaged: Damaged) -> Result<(Tra
 fn resume_from_newest_good(
     options: &LearnerOptions,
     mut checkpoints: Vec<(u64, PathBuf)>,
-    policy: &Policy,
+    trainer: &Trainer,
     damaged: Damaged,
-) -> Result<(crate::optim::AmsGrad, Counters)> {
+) -> Result<checkpoint::Loaded> {
     let mut newest_error = None;
     while let Some((_, path)) = checkpoints.pop() {
-        match checkpoint::load(&path, policy, options.map.as_str()) {
-            Ok((optimizer, counters)) => {
+        match checkpoint::load(&path, trainer, options.map.as_str()) {
+            Ok(loaded) => {
                 info!(
                     "resumed from {} ({} updates, weights version {})",
                     path.display(),
-                    counters.updates,
-                    counters.weights_version
+                    loaded.counters.updates,
+                    loaded.counters.weights_version
                 );
-                return Ok((optimizer, counters));
+                return Ok(loaded);
             }
             Err(e @ checkpoint::CheckpointError::Corrupt { .. }) => {
                 if damaged == Damaged::MoveAside {
@@ -170,13 +182,22 @@ struct Copied {
     stacks: Tensor,
     instruction: u32,
     actions: Vec<u8>,
+    /// What the learner trains on: the rewards, plus β times the intrinsic rewards with NGU.
     rewards: Vec<f32>,
+    /// The episode's intrinsic rewards summed (before β; 0 without NGU).
+    intrinsic: f64,
     behaviour_version: u64,
     success: bool,
 }
 
-/// Copies a rollout of this build and run out; the reason when it is refused.
-fn copy_rollout(r: &Rollout, n_targets: usize, device: &Device) -> Result<Copied, String> {
+/// Copies a rollout of this build and run out (with `ngu`, adding β times its intrinsic
+/// rewards to its rewards); the reason when it is refused.
+fn copy_rollout(
+    r: &Rollout,
+    n_targets: usize,
+    ngu: bool,
+    device: &Device,
+) -> Result<Copied, String> {
     let steps = r.steps as usize;
     if !(1..=MAX_EPISODE_STEPS).contains(&steps) {
         return Err(format!(
@@ -201,11 +222,26 @@ fn copy_rollout(r: &Rollout, n_targets: usize, device: &Device) -> Result<Copied
         device,
     )
     .map_err(|e| e.to_string())?;
+    let intrinsic = &r.intrinsic[..steps];
+    if let Some(bad) = intrinsic.iter().find(|v| !v.is_finite()) {
+        return Err(format!("an intrinsic reward of {bad}"));
+    }
+    let rewards = if ngu {
+        let beta = NGU_BETA as f32;
+        r.rewards[..steps]
+            .iter()
+            .zip(intrinsic)
+            .map(|(e, i)| e + beta * i)
+            .collect()
+    } else {
+        r.rewards[..steps].to_vec()
+    };
     Ok(Copied {
         stacks,
         instruction: r.instruction,
         actions: r.actions[..steps].to_vec(),
-        rewards: r.rewards[..steps].to_vec(),
+        rewards,
+        intrinsic: intrinsic.iter().map(|&v| f64::from(v)).sum(),
         behaviour_version: r.behaviour_version,
         success: Outcome::from_code(r.outcome) == Some(Outcome::Success),
     })
@@ -223,6 +259,7 @@ struct Interval {
     lag_max: u64,
     successes: u64,
     update_s: f64,
+    intrinsic: f64,
 }
 
 fn write_checkpoint(
@@ -232,13 +269,7 @@ fn write_checkpoint(
 ) -> Result<()> {
     let path = checkpoint_path(&options.run_dir, counters.updates);
     std::fs::create_dir_all(path.parent().expect("checkpoints folder"))?;
-    checkpoint::save(
-        &path,
-        &trainer.policy,
-        &trainer.optimizer,
-        counters,
-        options.map.as_str(),
-    )?;
+    checkpoint::save(&path, trainer, counters, options.map.as_str())?;
     info!(
         "checkpoint {} ({} updates)",
         path.display(),
@@ -314,20 +345,21 @@ pub fn run(options: LearnerOptions) -> Result<Stopped> {
     let device = trainer.policy.device().clone();
     let n_targets = options.map.targets().len();
     let n_params = trainer.policy.n_params();
+    let n_values = trainer.export_flat()?.len();
 
     // The node is bound first, so it is dropped after the ports made from it.
     let Ports {
         node,
         rollouts,
         weights,
-    } = Ports::open(&options.prefix, n_params)?;
+    } = Ports::open(&options.prefix, n_values)?;
     let mut daemon = if options.supcon {
         Some(DaemonClient::open(&options.prefix, options.run_id).map_err(anyhow::Error::msg)?)
     } else {
         None
     };
     let publish = |trainer: &Trainer, counters: &Counters| -> Result<()> {
-        let flat = trainer.policy.export_flat()?;
+        let flat = trainer.export_flat()?;
         let mut sample = weights
             .loan_slice_uninit(flat.len())
             .map_err(|e| anyhow!("cannot loan a weights sample: {e:?}"))?;
@@ -351,10 +383,18 @@ pub fn run(options: LearnerOptions) -> Result<Stopped> {
     publish(&trainer, &counters)?;
     let mut last_publish = Instant::now();
     info!(
-        "learning {} ({} parameters, SupCon {}), {} episode(s) per step, budget {}",
+        "learning {} ({} parameters, SupCon {}{}), {} episode(s) per step, budget {}",
         options.map,
         n_params,
         if options.supcon { "on" } else { "off" },
+        if options.ngu {
+            format!(
+                ", NGU on: {} more values in the weights message, β = {NGU_BETA}",
+                n_values - n_params
+            )
+        } else {
+            String::new()
+        },
         options.episodes_per_step,
         if options.updates == 0 {
             "none".to_string()
@@ -396,11 +436,15 @@ pub fn run(options: LearnerOptions) -> Result<Stopped> {
             // Another build, another run and a malformed rollout are each said on their own.
             let copied = match sample.payload().check(options.run_id) {
                 Err(e) => Err(refusals.protocol(&e)),
-                Ok(()) => copy_rollout(sample.payload(), n_targets, &device)
+                Ok(()) => copy_rollout(sample.payload(), n_targets, options.ngu, &device)
                     .map_err(|why| refusals.content(&why)),
             };
             match copied {
-                Ok(c) => pending.push(c),
+                Ok(c) => {
+                    let r = sample.payload();
+                    trainer.observe(&r.observations[..r.steps as usize * STACK_BYTES])?;
+                    pending.push(c);
+                }
                 Err(line) => {
                     refused += 1;
                     if let Some(line) = line {
@@ -478,6 +522,7 @@ pub fn run(options: LearnerOptions) -> Result<Stopped> {
             interval.lag_max = interval.lag_max.max(lag);
             interval.successes += u64::from(c.success);
             interval.steps += c.actions.len() as u64;
+            interval.intrinsic += c.intrinsic;
         }
         counters.weights_version += 1;
         // On the CPU every update is broadcast. A GPU learner can step far more often than
@@ -498,6 +543,9 @@ pub fn run(options: LearnerOptions) -> Result<Stopped> {
         interval.stats.supcon =
             Some(interval.stats.supcon.unwrap_or(0.0) + stats.supcon.unwrap_or(0.0));
         interval.stats.grad_norm += stats.grad_norm;
+        let sum = |a: Option<f64>, b: Option<f64>| b.map(|b| a.unwrap_or(0.0) + b).or(a);
+        interval.stats.inverse = sum(interval.stats.inverse, stats.inverse);
+        interval.stats.rnd = sum(interval.stats.rnd, stats.rnd);
 
         if counters.updates / options.checkpoint_every > last_checkpoint / options.checkpoint_every
         {
@@ -564,11 +612,23 @@ fn report(csv: &mut CsvFile, c: &Counters, i: &Interval, seconds: f64) -> Result
         training_success: rounded(i.successes as f64 / n, 4),
         supcon_share: Some(rounded(i.supcon as f64 / steps, 3)),
         update_ms: Some(rounded(1e3 * i.update_s / steps, 2)),
+        intrinsic_reward: i.stats.rnd.is_some().then(|| rounded(i.intrinsic / n, 4)),
+        loss_inverse: i.stats.inverse.map(|l| rounded(l / steps, 5)),
+        loss_rnd: i.stats.rnd.map(|l| rounded(l / steps, 6)),
     };
     csv.append_rows(&[row])?;
     let supcon = supcon.map_or("off".to_string(), |s| format!("{s:.5}"));
+    let ngu = match (i.stats.rnd, i.stats.inverse) {
+        (Some(rnd), inverse) => format!(
+            ", intrinsic {:.2}/episode, inverse {:.3}, rnd {:.4}",
+            i.intrinsic / n,
+            inverse.unwrap_or(0.0) / steps,
+            rnd / steps
+        ),
+        (None, _) => String::new(),
+    };
     info!(
-        "{} updates · {:.1} updates/s · {:.0} env steps/s · loss {:.3} (supcon {}) · entropy \
+        "{} updates · {:.1} updates/s · {:.0} env steps/s · loss {:.3} (supcon {}{}) · entropy \
          {:.3} nats/step · grad norm {:.2} · policy lag {:.1} (max {}) · training success \
          {:.1}% · {:.1} ms/update",
         c.updates,
@@ -576,6 +636,7 @@ fn report(csv: &mut CsvFile, c: &Counters, i: &Interval, seconds: f64) -> Result
         i.steps as f64 / seconds,
         i.stats.total / steps,
         supcon,
+        ngu,
         i.stats.entropy / i.steps.max(1) as f64,
         i.stats.grad_norm / steps,
         i.lag_sum as f64 / n,

@@ -1,11 +1,12 @@
 //! One optimizer step: the A3C loss of one or more episodes plus η·SupCon on a batch of goal
-//! states, back-propagated, optionally clipped to a global norm, and applied with AMSGrad.
+//! states (or, for A3C + NGU, plus NGU's inverse-dynamics and RND losses), back-propagated,
+//! optionally clipped to a global norm, and applied with AMSGrad.
 
-use candle_core::{Result, Tensor};
+use candle_core::{D, Result, Tensor};
 
 use crate::loss::{ENTROPY_BETA, GAMMA, SUPCON_ETA, SUPCON_TEMPERATURE, a3c_loss, supcon_loss};
 use crate::optim::{AmsGrad, AmsGradConfig, clip_coefficient, grad_norm};
-use model::{LstmState, Policy};
+use model::{FrameStats, LstmState, Ngu, Policy};
 
 /// One episode as the learner trains on it.
 #[derive(Debug, Clone, Copy)]
@@ -42,16 +43,32 @@ pub struct UpdateStats {
     pub entropy: f64,
     /// `L_S`, when a SupCon batch was given.
     pub supcon: Option<f64>,
+    /// NGU's inverse-dynamics loss (mean cross-entropy per transition), with NGU.
+    pub inverse: Option<f64>,
+    /// NGU's RND loss (mean squared error per frame and output), with NGU.
+    pub rnd: Option<f64>,
     /// The global gradient norm before clipping.
     pub grad_norm: f64,
 }
 
-/// The network and its optimiser.
+/// NGU's networks as the learner trains them, and the statistics of the frames RND's input
+/// is normalised with.
+#[derive(Debug, Clone)]
+pub struct NguPart {
+    /// The embedding, inverse-dynamics head, RND predictor and target.
+    pub nets: Ngu,
+    /// The newest frames of every rollout trained on so far.
+    pub frames: FrameStats,
+}
+
+/// The network (with NGU's, for `--method ngu`) and the optimiser.
 #[derive(Debug, Clone)]
 pub struct Trainer {
     /// The network being trained.
     pub policy: Policy,
-    /// Its optimiser, one state per parameter in [`Policy::params`] order.
+    /// NGU's networks, trained beside the policy (`--method ngu` only).
+    pub ngu: Option<NguPart>,
+    /// The optimiser, one state per parameter in [`Trainer::params`] order.
     pub optimizer: AmsGrad,
     /// Scale each step's gradient down to this global norm when above it; `None`: no clip.
     pub max_grad_norm: Option<f64>,
@@ -64,16 +81,63 @@ fn scalar(t: &Tensor) -> Result<f64> {
 impl Trainer {
     /// A trainer with a fresh optimiser and no gradient clipping.
     pub fn new(policy: Policy, config: AmsGradConfig) -> Trainer {
-        let sizes: Vec<usize> = policy
+        Self::build(policy, None, config)
+    }
+
+    /// A trainer of the policy and NGU's networks (one optimiser over both).
+    pub fn with_ngu(policy: Policy, nets: Ngu, config: AmsGradConfig) -> Trainer {
+        let part = NguPart {
+            nets,
+            frames: FrameStats::default(),
+        };
+        Self::build(policy, Some(part), config)
+    }
+
+    fn build(policy: Policy, ngu: Option<NguPart>, config: AmsGradConfig) -> Trainer {
+        let mut trainer = Trainer {
+            policy,
+            ngu,
+            optimizer: AmsGrad::new(Vec::new(), config),
+            max_grad_norm: None,
+        };
+        let sizes: Vec<usize> = trainer
             .params()
             .iter()
             .map(|(_, t)| t.elem_count())
             .collect();
-        Trainer {
-            policy,
-            optimizer: AmsGrad::new(sizes, config),
-            max_grad_norm: None,
+        trainer.optimizer = AmsGrad::new(sizes, config);
+        trainer
+    }
+
+    /// Every trained parameter with its name: the policy's ([`Policy::params`]), then NGU's
+    /// trained ones.
+    pub fn params(&self) -> Vec<(String, Tensor)> {
+        let mut params = self.policy.params().to_vec();
+        if let Some(ngu) = &self.ngu {
+            params.extend(ngu.nets.trained().iter().cloned());
         }
+        params
+    }
+
+    /// What the weights message carries: the policy's flat weights, then NGU's (trained and
+    /// fixed), so that actors compute the bonus with the learner's networks.
+    pub fn export_flat(&self) -> Result<Vec<f32>> {
+        let mut flat = self.policy.export_flat()?;
+        if let Some(ngu) = &self.ngu {
+            flat.extend(ngu.nets.export_flat()?);
+        }
+        Ok(flat)
+    }
+
+    /// Merges a rollout's stacks (whole stacks back to back) into the frame statistics and
+    /// sets RND's normalisation from them; nothing without NGU.
+    pub fn observe(&mut self, stacks: &[u8]) -> Result<()> {
+        if let Some(ngu) = &mut self.ngu {
+            ngu.frames.update(stacks);
+            let (mean, std) = ngu.frames.normalisation();
+            ngu.nets.set_normalisation(&mean, &std)?;
+        }
+        Ok(())
     }
 
     /// The total loss (as a graph to back-propagate) and its parts, without a step.
@@ -131,12 +195,21 @@ impl Trainer {
             stats.supcon = Some(scalar(&loss)?);
             add((loss * SUPCON_ETA)?)?;
         }
+        if let (Some(ngu), false) = (&self.ngu, episodes.is_empty()) {
+            let (inverse, rnd) = ngu_losses(&ngu.nets, episodes)?;
+            if let Some(inverse) = inverse {
+                stats.inverse = Some(scalar(&inverse)?);
+                add(inverse)?;
+            }
+            stats.rnd = Some(scalar(&rnd)?);
+            add(rnd)?;
+        }
         let total = total.expect("one loss term at least: the stacks were not empty");
         stats.total = scalar(&total)?;
         Ok((total, stats))
     }
 
-    /// The gradient of the total loss for every parameter, in [`Policy::params`] order.
+    /// The gradient of the total loss for every parameter, in [`Trainer::params`] order.
     pub fn gradients(
         &self,
         episodes: &[Episode],
@@ -145,7 +218,6 @@ impl Trainer {
         let (total, stats) = self.loss(episodes, supcon)?;
         let store = total.backward()?;
         let grads = self
-            .policy
             .params()
             .iter()
             .map(|(_, t)| store.get(t).cloned())
@@ -162,18 +234,50 @@ impl Trainer {
     ) -> Result<UpdateStats> {
         let (grads, mut stats) = self.gradients(episodes, supcon)?;
         stats.grad_norm = grad_norm(&grads)?;
-        let params: Vec<Tensor> = self
-            .policy
-            .params()
-            .iter()
-            .map(|(_, t)| t.clone())
-            .collect();
+        let params: Vec<Tensor> = self.params().into_iter().map(|(_, t)| t).collect();
         let scale = self
             .max_grad_norm
             .map_or(1.0, |max| clip_coefficient(stats.grad_norm, max));
         self.optimizer.step(&params, &grads, scale)?;
         Ok(stats)
     }
+}
+
+/// NGU's two losses over the episodes' stacks (one pass of each network over all of them):
+/// the inverse-dynamics cross-entropy of the action between consecutive stacks, as a mean over
+/// the transitions (`None` when every episode is one step long), and RND's error as a mean
+/// over the stacks. Their weight is 1: their parameters are the NGU networks', which no other
+/// term touches, so the weight only scales their gradients (AMSGrad's steps hardly depend on
+/// it).
+fn ngu_losses(nets: &Ngu, episodes: &[Episode]) -> Result<(Option<Tensor>, Tensor)> {
+    let stacks: Vec<&Tensor> = episodes.iter().map(|e| e.stacks).collect();
+    let stacks = Tensor::cat(&stacks, 0)?;
+    let device = stacks.device();
+    let (mut from, mut to, mut actions) = (Vec::new(), Vec::new(), Vec::new());
+    let mut offset = 0u32;
+    for e in episodes {
+        let steps = e.actions.len() as u32;
+        for t in 0..steps.saturating_sub(1) {
+            from.push(offset + t);
+            to.push(offset + t + 1);
+            actions.push(u32::from(e.actions[t as usize]));
+        }
+        offset += steps;
+    }
+    let rnd = nets.rnd_errors(&stacks)?.mean_all()?;
+    if from.is_empty() {
+        return Ok((None, rnd));
+    }
+    let pairs = from.len();
+    let embeddings = nets.embed(&stacks)?;
+    let pick = |index: Vec<u32>| -> Result<Tensor> {
+        embeddings.index_select(&Tensor::from_vec(index, pairs, device)?, 0)
+    };
+    let logits = nets.inverse_logits(&pick(from)?, &pick(to)?)?;
+    let log_probs = candle_nn::ops::log_softmax(&logits, D::Minus1)?;
+    let actions = Tensor::from_vec(actions, (pairs, 1), device)?;
+    let inverse = log_probs.gather(&actions, 1)?.mean_all()?.neg()?;
+    Ok((Some(inverse), rnd))
 }
 
 #[cfg(test)]
@@ -359,6 +463,59 @@ mod tests {
                 "{name}: differs by {diff} (scale {scale})"
             );
         }
+    }
+
+    /// With NGU every trained parameter, the policy's and NGU's, gets a gradient; steps on a
+    /// fixed episode drive the inverse-dynamics and RND losses down, and the RND target and
+    /// the normalisation stay what they were.
+    #[test]
+    fn ngu_trains_its_networks_and_leaves_the_target_fixed() {
+        let device = candle_core::Device::Cpu;
+        let config = AmsGradConfig {
+            lr: 1e-3,
+            ..AmsGradConfig::default()
+        };
+        let nets = Ngu::new(4, &device, true).unwrap();
+        let mut trainer = Trainer::with_ngu(policy(4), nets, config);
+        let batch = Batch::new();
+        let (grads, stats) = trainer.gradients(&[batch.episode()], None).unwrap();
+        assert!(stats.supcon.is_none() && stats.inverse.is_some() && stats.rnd.is_some());
+        assert_eq!(grads.len(), trainer.params().len());
+        assert!(trainer.params().len() > trainer.policy.params().len());
+        for ((name, _), grad) in trainer.params().iter().zip(&grads) {
+            let sum = grad
+                .as_ref()
+                .unwrap_or_else(|| panic!("{name} has no gradient"))
+                .abs()
+                .unwrap()
+                .sum_all()
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap();
+            assert!(sum > 0.0 && sum.is_finite(), "{name}: |grad| sums to {sum}");
+        }
+        let fixed = |t: &Trainer| {
+            let nets = &t.ngu.as_ref().unwrap().nets;
+            let n = nets
+                .trained()
+                .iter()
+                .map(|(_, t)| t.elem_count())
+                .sum::<usize>();
+            nets.export_flat().unwrap()[n..].to_vec()
+        };
+        let before = fixed(&trainer);
+        let first = trainer.update(&[batch.episode()], None).unwrap();
+        let mut last = first;
+        for _ in 0..150 {
+            last = trainer.update(&[batch.episode()], None).unwrap();
+        }
+        let (inverse, rnd) = (last.inverse.unwrap(), last.rnd.unwrap());
+        assert!(
+            inverse < 0.2 * first.inverse.unwrap(),
+            "{first:?} → {last:?}"
+        );
+        assert!(rnd < 0.1 * first.rnd.unwrap(), "{first:?} → {last:?}");
+        assert_eq!(fixed(&trainer), before);
     }
 
     #[test]

@@ -211,12 +211,34 @@ impl<'a> Checkpoint<'a> {
 
     /// The f32 tensor `name`, which must have the shape `expected`.
     pub fn tensor(&self, name: &str, expected: &[usize]) -> Result<Vec<f32>, CheckpointError> {
+        let data = self.bytes_of(name, Dtype::F32, expected)?;
+        Ok(data
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .collect())
+    }
+
+    /// The f64 tensor `name`, which must have the shape `expected`.
+    pub fn tensor_f64(&self, name: &str, expected: &[usize]) -> Result<Vec<f64>, CheckpointError> {
+        let data = self.bytes_of(name, Dtype::F64, expected)?;
+        Ok(data
+            .chunks_exact(8)
+            .map(|b| f64::from_le_bytes(b.try_into().expect("8 bytes")))
+            .collect())
+    }
+
+    fn bytes_of(
+        &self,
+        name: &str,
+        dtype: Dtype,
+        expected: &[usize],
+    ) -> Result<&[u8], CheckpointError> {
         let view = self
             .file
             .tensor(name)
             .map_err(|_| self.corrupt(format!("no tensor {name}")))?;
-        if view.dtype() != Dtype::F32 {
-            return Err(self.corrupt(format!("{name} is {:?}, not F32", view.dtype())));
+        if view.dtype() != dtype {
+            return Err(self.corrupt(format!("{name} is {:?}, not {dtype:?}", view.dtype())));
         }
         if view.shape() != expected {
             return Err(CheckpointError::WrongShape {
@@ -226,11 +248,7 @@ impl<'a> Checkpoint<'a> {
                 found: view.shape().to_vec(),
             });
         }
-        Ok(view
-            .data()
-            .chunks_exact(4)
-            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-            .collect())
+        Ok(view.data())
     }
 
     /// Every parameter of `policy`, read in its order (nothing is written to `policy`).

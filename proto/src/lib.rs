@@ -63,8 +63,8 @@ mod tests {
     #[test]
     fn payload_sizes_and_alignment_are_what_the_fields_say() {
         // version, actor_id, run_id, episode_id, behaviour_version, instruction, steps,
-        // rewards, actions, outcome, reserved, observations
-        let rollout = 4 + 4 + 8 + 8 + 8 + 4 + 4 + 4 * 30 + 30 + 1 + 1 + 30 * 28_224;
+        // rewards, intrinsic, actions, outcome, reserved, observations
+        let rollout = 4 + 4 + 8 + 8 + 8 + 4 + 4 + 4 * 30 + 4 * 30 + 30 + 1 + 1 + 30 * 28_224;
         assert_eq!(size_of::<Rollout>(), rollout);
         assert_eq!(align_of::<Rollout>(), 8);
         // version, actor_id, run_id, episode_id, label, reserved, observation
@@ -117,6 +117,7 @@ mod tests {
                 instruction: 1,
                 steps: 2,
                 rewards: [0.5; 30],
+                intrinsic: [0.25; 30],
                 actions: [2; 30],
                 outcome: 1,
             };
@@ -132,6 +133,7 @@ mod tests {
             (3, 9, 2)
         );
         assert!(rollout.observations[..2 * 28_224].iter().all(|&b| b == 7));
+        assert_eq!(rollout.intrinsic, [0.25; 30]);
         assert!(rollout.observations[2 * 28_224..].iter().all(|&b| b == 0));
 
         let mut goal = Box::<GoalState>::new_uninit();

@@ -57,6 +57,9 @@ pub struct Rollout {
     pub steps: u32,
     /// Reward after each step.
     pub rewards: [f32; MAX_EPISODE_STEPS],
+    /// NGU's intrinsic reward r_i of each step (of the state it led to); zeros for every other
+    /// method. The learner trains on `rewards + β·intrinsic`.
+    pub intrinsic: [f32; MAX_EPISODE_STEPS],
     /// Action index of each step.
     pub actions: [u8; MAX_EPISODE_STEPS],
     /// [`Outcome`] code.
@@ -86,6 +89,8 @@ pub struct RolloutHeader {
     pub steps: u32,
     /// The rewards, zeros after `steps`.
     pub rewards: [f32; MAX_EPISODE_STEPS],
+    /// The intrinsic rewards, zeros after `steps` (and for methods without NGU).
+    pub intrinsic: [f32; MAX_EPISODE_STEPS],
     /// The actions, zeros after `steps`.
     pub actions: [u8; MAX_EPISODE_STEPS],
     /// [`Outcome::code`] of how it ended.
@@ -115,6 +120,7 @@ impl Rollout {
             addr_of_mut!((*out).instruction).write(header.instruction);
             addr_of_mut!((*out).steps).write(header.steps);
             addr_of_mut!((*out).rewards).write(header.rewards);
+            addr_of_mut!((*out).intrinsic).write(header.intrinsic);
             addr_of_mut!((*out).actions).write(header.actions);
             addr_of_mut!((*out).outcome).write(header.outcome);
             addr_of_mut!((*out).reserved).write(0);

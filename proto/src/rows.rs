@@ -63,6 +63,16 @@ pub struct LearnerRow {
     /// Milliseconds per update.
     #[serde(default)]
     pub update_ms: Option<f64>,
+    /// `--method ngu`: the intrinsic reward r_i summed over an episode (before β), mean over
+    /// the interval's episodes; empty for every other method.
+    #[serde(default)]
+    pub intrinsic_reward: Option<f64>,
+    /// `--method ngu`: the inverse-dynamics loss (cross-entropy per transition).
+    #[serde(default)]
+    pub loss_inverse: Option<f64>,
+    /// `--method ngu`: the RND predictor's loss (squared error per frame and output).
+    #[serde(default)]
+    pub loss_rnd: Option<f64>,
 }
 
 /// A row of `storage.csv`: one target's L-SA statistics (SPEC §5) at one report.
@@ -208,7 +218,8 @@ mod tests {
             header::<LearnerRow>(),
             "unix_time,updates,episodes,weights_version,episodes_per_s,env_steps_per_s,\
              loss_total,loss_policy,loss_value,entropy,entropy_per_step,loss_supcon,grad_norm,\
-             policy_lag_mean,policy_lag_max,training_success,supcon_share,update_ms"
+             policy_lag_mean,policy_lag_max,training_success,supcon_share,update_ms,\
+             intrinsic_reward,loss_inverse,loss_rnd"
         );
         assert_eq!(
             header::<StorageRow>(),

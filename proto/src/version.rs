@@ -1,8 +1,8 @@
 //! The protocol version every payload carries, and the check receivers make.
 
 /// Version of the payload layouts in this crate. Bump it whenever a payload changes.
-/// 2: every payload carries the run id.
-pub const PROTOCOL_VERSION: u32 = 2;
+/// 2: every payload carries the run id. 3: a rollout carries each step's intrinsic reward.
+pub const PROTOCOL_VERSION: u32 = 3;
 
 /// Errors of the inter-process contract.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]

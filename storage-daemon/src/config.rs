@@ -50,12 +50,14 @@ const QUERYING_NAMES: [(&str, Querying); 3] = [
 ];
 
 /// The named methods: the paper's baselines, L-SA, and the rows of its ablation (Table 2),
-/// which are GDAN with one of its two rules replaced.
-pub const PRESETS: [(&str, Sampling, Querying); 9] = [
+/// which are GDAN with one of its two rules replaced. For the daemon A3C + NGU is A3C: its
+/// bonus lives in the actors and the learner.
+pub const PRESETS: [(&str, Sampling, Querying); 10] = [
     ("lsa", Sampling::Adaptive, Querying::Active),
     ("gdan", Sampling::Random, Querying::Random),
     ("a5c", Sampling::A5c, Querying::A5c),
     ("a3c", Sampling::None, Querying::Random),
+    ("ngu", Sampling::None, Querying::Random),
     ("uniform-sampling", Sampling::Uniform, Querying::Random),
     ("a5c-sampling", Sampling::A5c, Querying::Random),
     ("adaptive-sampling", Sampling::Adaptive, Querying::Random),

@@ -121,14 +121,7 @@ fn evaluable_run(dir: &std::path::Path) {
         episodes: 40,
         weights_version: 40,
     };
-    checkpoint::save(
-        &path,
-        &trainer.policy,
-        &trainer.optimizer,
-        &counters,
-        map.as_str(),
-    )
-    .unwrap();
+    checkpoint::save(&path, &trainer, &counters, map.as_str()).unwrap();
     let mut state = State::new(DaemonConfig::new(map, "lsa").unwrap());
     for (i, label) in [0, 0, 2, 0, 2].into_iter().enumerate() {
         let entry = Entry {

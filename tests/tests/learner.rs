@@ -68,6 +68,7 @@ impl Actor {
             instruction: (episode % 4) as u32,
             steps: 5,
             rewards,
+            intrinsic: [0.0; 30],
             actions,
             outcome: 1,
         };
@@ -102,7 +103,7 @@ fn checkpoint_weights(path: &Path) -> (Vec<f32>, learner::checkpoint::Counters) 
         SeededInit::inference_builder(9, &Device::Cpu),
     )
     .unwrap();
-    let (_, counters) = learner::checkpoint::load(path, &policy, "studio-2n2h").unwrap();
+    let counters = model::checkpoint::load_weights(path, &policy, "studio-2n2h").unwrap();
     (policy.export_flat().unwrap(), counters)
 }
 

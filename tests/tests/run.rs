@@ -158,6 +158,50 @@ fn a_short_run_learns_fills_the_storage_evaluates_and_stops_at_its_budget() {
     assert_eq!(shm_files(&prefix), 0, "shared memory left behind");
 }
 
+/// `--method ngu` end to end: the actors compute the bonus (their progress lines give its
+/// cost), the learner trains on it without SupCon and logs the intrinsic reward and NGU's two
+/// losses, and the evaluator scores every checkpoint greedily on the policy alone.
+#[test]
+fn an_ngu_run_trains_on_the_intrinsic_reward_and_logs_it() {
+    let scratch = Scratch::new("run-ngu");
+    let prefix = unique_prefix("run-ngu");
+    let dir = scratch.path().join("run");
+    let bin = bin_dir();
+    let mut args = small_run(&bin, dir.to_str().unwrap(), &prefix, "100");
+    args.extend(["--map", "tiny-2n", "--method", "ngu", "--no-dashboard"]);
+    let out = run_script(&args);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(stdout.contains("SupCon off, NGU on"), "{stdout}");
+    assert!(
+        stdout
+            .lines()
+            .any(|l| l.starts_with("[actor 0]") && l.contains("NGU bonus")),
+        "no bonus cost in the actors' progress lines: {stdout}"
+    );
+    let learner: Vec<LearnerRow> = proto::rows::read(&dir.join("learner.csv")).unwrap();
+    assert!(learner.last().unwrap().updates >= 100);
+    for row in &learner {
+        assert!(row.loss_supcon.is_none(), "{row:?}");
+        let intrinsic = row.intrinsic_reward.expect("an intrinsic_reward column");
+        // Every step of a policy episode but a revisit of the same state earns a bonus.
+        assert!(intrinsic > 0.0 && intrinsic.is_finite(), "{row:?}");
+        let inverse = row.loss_inverse.expect("an inverse-dynamics loss");
+        assert!(inverse > 0.0 && inverse < 3.0, "{row:?}");
+        assert!(row.loss_rnd.is_some_and(|l| l > 0.0), "{row:?}");
+    }
+    let evaluated: Vec<u64> = csv_rows(&dir.join("eval.csv"))
+        .iter()
+        .map(|r| r[0].parse().unwrap())
+        .collect();
+    assert_eq!(evaluated, [50, 100], "{evaluated:?}");
+    assert_eq!(shm_files(&prefix), 0, "shared memory left behind");
+}
+
 #[test]
 fn a_bad_flag_is_one_line_and_starts_nothing() {
     let scratch = Scratch::new("run-bad");
