@@ -5,8 +5,10 @@
 //! gemm's thread pools are sized once, at start; candle's spin-waiting element-wise pool stays
 //! off in the children as in every learner process (see [`model::runtime`]). A child times, as the median over `reps`
 //! after one warm-up: the combined update (A3C on one T = 20 episode + SupCon on 80 goal
-//! states, forward, backward, clipping and AMSGrad), the A3C-only and SupCon-only updates, an
-//! inference step at batch 1 and 20, and a square f32 matmul. FLOPs are counted from the
+//! states, forward, backward, clipping and AMSGrad), the A3C-only and SupCon-only updates, the
+//! A3C + NGU update (A3C with NGU's inverse-dynamics and RND losses), an inference step at
+//! batch 1 and 20, NGU's bonus pass an actor adds to each step (embedding and RND error) at
+//! the same batches, and a square f32 matmul. FLOPs are counted from the
 //! shapes: the multiply-adds (×2) of every convolution, linear layer, LSTM product and SupCon
 //! similarity, forward and backward (the observation gets no gradient); element-wise work and
 //! the optimiser are not counted.
@@ -22,8 +24,9 @@ use serde_json::{Value, json};
 use crate::optim::AmsGradConfig;
 use crate::train::{Episode, SupconBatch, Trainer};
 use model::SeededInit;
+use model::ngu::{EMBED_CHANNELS, EMBEDDING, INVERSE_HIDDEN, RND_CHANNELS, RND_HIDDEN, RND_OUT};
 use model::runtime::DeviceKind;
-use model::{LstmState, ModelConfig, Policy};
+use model::{LstmState, ModelConfig, Ngu, Policy};
 
 /// Steps of the benchmark episode.
 pub const EPISODE_STEPS: usize = 20;
@@ -107,6 +110,65 @@ impl Flops {
     /// One acting step for a batch of `b`.
     pub fn step(&self, b: u64) -> u64 {
         self.gate + b * (self.conv_forward + self.fc + self.lstm + self.heads)
+    }
+}
+
+/// FLOPs of NGU's networks for one stack, counted from their shapes as [`Flops`] counts the
+/// policy's.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct NguFlops {
+    /// The embedding's convolutions and linear layer.
+    pub embed: u64,
+    /// The RND trunk's convolutions (target and predictor alike).
+    pub rnd_trunk: u64,
+    /// The target's head.
+    pub target_head: u64,
+    /// The predictor's head.
+    pub predictor_head: u64,
+    /// The inverse-dynamics MLP, per transition.
+    pub inverse: u64,
+}
+
+impl NguFlops {
+    /// Counts NGU's networks (their shapes are fixed).
+    pub fn of() -> NguFlops {
+        let conv =
+            |side: usize, c_out: usize, c_in: usize| 2 * (side * side * c_out * c_in * 9) as u64;
+        let linear = |i: usize, o: usize| 2 * (i * o) as u64;
+        let (mut side, mut c_in, mut embed) = (OBS_HEIGHT, STACK_CHANNELS, 0);
+        for &c_out in &EMBED_CHANNELS {
+            side = (side - 1) / 2 + 1;
+            embed += conv(side, c_out, c_in);
+            c_in = c_out;
+        }
+        embed += linear(c_in * side * side, EMBEDDING);
+        let (mut side, mut c_in, mut rnd_trunk) = (OBS_HEIGHT, proto::FRAME_CHANNELS, 0);
+        for &c_out in &RND_CHANNELS {
+            side = (side - 1) / 2 + 1;
+            rnd_trunk += conv(side, c_out, c_in);
+            c_in = c_out;
+        }
+        let flat = c_in * side * side;
+        NguFlops {
+            embed,
+            rnd_trunk,
+            target_head: linear(flat, RND_OUT),
+            predictor_head: linear(flat, RND_HIDDEN) + linear(RND_HIDDEN, RND_OUT),
+            inverse: linear(2 * EMBEDDING, INVERSE_HIDDEN) + linear(INVERSE_HIDDEN, NUM_ACTIONS),
+        }
+    }
+
+    /// An actor's bonus pass for a batch of `b`: embedding, target and predictor.
+    pub fn bonus(&self, b: u64) -> u64 {
+        b * (self.embed + 2 * self.rnd_trunk + self.target_head + self.predictor_head)
+    }
+
+    /// What NGU adds to the update of one episode of `t` steps: the target forward, and the
+    /// trained networks' forward and backward (the backward counted as twice the forward).
+    pub fn update(&self, t: u64) -> u64 {
+        let trained = t * (self.embed + self.rnd_trunk + self.predictor_head)
+            + t.saturating_sub(1) * self.inverse;
+        t * (self.rnd_trunk + self.target_head) + 3 * trained
     }
 }
 
@@ -288,6 +350,19 @@ pub fn run_child(reps: usize, kind: DeviceKind) -> anyhow::Result<Value> {
         flops.supcon_update(b, f),
         matmul_gflops,
     ));
+    let ngu_flops = NguFlops::of();
+    let nets = Ngu::new(1, &device, true)?;
+    let policy = Policy::new(&config, SeededInit::var_builder(1, &device))?;
+    let mut with_ngu = Trainer::with_ngu(policy, nets, AmsGradConfig::default());
+    let ngu = time_ms(reps, &device, || {
+        Ok(with_ngu.update(&[episode], None).map(drop)?)
+    })?;
+    rows.push(row(
+        "A3C + NGU update (T=20)",
+        ngu,
+        flops.a3c_update(t) + ngu_flops.update(t),
+        matmul_gflops,
+    ));
 
     let acting = Policy::new(&config, SeededInit::inference_builder(1, &device))?;
     acting.import_flat(&trainer.policy.export_flat()?)?;
@@ -300,6 +375,18 @@ pub fn run_child(reps: usize, kind: DeviceKind) -> anyhow::Result<Value> {
         })?;
         let name = format!("inference step, batch {batch}");
         rows.push(row(&name, ms, flops.step(batch as u64), matmul_gflops));
+    }
+    let nets = &with_ngu.ngu.as_ref().expect("the NGU trainer").nets;
+    let acting_ngu = Ngu::new(1, &device, false)?;
+    acting_ngu.import_flat(&nets.export_flat()?)?;
+    for batch in [1usize, 20] {
+        let stacks = random_stacks(batch, 5, &device)?;
+        let ms = time_ms(reps, &device, || {
+            acting_ngu.embed(&stacks)?.to_vec2::<f32>()?;
+            Ok(acting_ngu.rnd_errors(&stacks)?.to_vec1::<f32>().map(drop)?)
+        })?;
+        let name = format!("NGU bonus pass, batch {batch}");
+        rows.push(row(&name, ms, ngu_flops.bonus(batch as u64), matmul_gflops));
     }
     let agreement = if device.is_cpu() {
         Value::Null
@@ -423,5 +510,25 @@ mod tests {
         assert_eq!(f.conv_forward + f.fc, 8_580_096);
         assert_eq!(f.step(1), 9_773_568);
         assert_eq!(f.step(2), 12_800 + 2 * (9_773_568 - 12_800));
+    }
+
+    /// NGU's networks, layer by layer: the embedding's convs 2·21²·16·16·9 = 2,032,128,
+    /// 2·11²·16·16·9 = 557,568, 2·6²·32·16·9 = 331,776, 2·3²·32·32·9 = 165,888 and its fc
+    /// 2·288·32 = 18,432: 3,105,792. The RND trunk 2·21²·16·4·9 = 508,032 + 2·11²·32·16·9 =
+    /// 1,115,136 + 2·6²·32·32·9 = 663,552 = 2,286,720; the target's head 2·1,152·64 = 147,456,
+    /// the predictor's 2·1,152·128 + 2·128·64 = 311,296; the inverse MLP 2·64·128 + 2·128·3 =
+    /// 17,152. A bonus pass: 3,105,792 + 2·2,286,720 + 147,456 + 311,296 = 8,137,984 per stack.
+    #[test]
+    fn ngu_flops_counted_by_hand() {
+        let f = NguFlops::of();
+        assert_eq!(f.embed, 3_105_792);
+        assert_eq!(f.rnd_trunk, 2_286_720);
+        assert_eq!((f.target_head, f.predictor_head), (147_456, 311_296));
+        assert_eq!(f.inverse, 17_152);
+        assert_eq!(f.bonus(1), 8_137_984);
+        assert_eq!(
+            f.update(2),
+            2 * (2_286_720 + 147_456) + 3 * (2 * (3_105_792 + 2_286_720 + 311_296) + 17_152)
+        );
     }
 }
