@@ -4,14 +4,13 @@
 //! printed as the paper prints it, `100 · n_baseline / n_method` (above 100 = fewer updates than
 //! the baseline).
 
-/// One row of a table: the method as this project names it (`None` for one it does not
-/// implement) and the paper's (SR mean, SR std, updates, SEI %), `None` where the paper has "-".
+/// One row of a table: the method as this project names it and the paper's (SR mean, SR std, updates, SEI %), `None` where the paper has "-".
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Row {
     /// The paper's name of the method.
     pub label: &'static str,
     /// This project's method name.
-    pub method: Option<&'static str>,
+    pub method: &'static str,
     /// Success rate, mean and std, in %.
     pub success: (f64, f64),
     /// Updates to reach the baseline's best.
@@ -44,7 +43,7 @@ pub struct Table {
 
 const fn row(
     label: &'static str,
-    method: Option<&'static str>,
+    method: &'static str,
     success: (f64, f64),
     updates: Option<f64>,
     sei_percent: Option<f64>,
@@ -69,29 +68,11 @@ pub const TABLES: &[Table] = &[
         blocks: &[Block {
             map: "studio-6n",
             rows: &[
-                row("A3C", Some("a3c"), (1.2, 0.9), None, None),
-                row("+ NGU", None, (1.6, 0.0), None, None),
-                row(
-                    "+ GDAN",
-                    Some("gdan"),
-                    (37.6, 24.1),
-                    Some(1.94 * M),
-                    Some(100.0),
-                ),
-                row(
-                    "+ A5C",
-                    Some("a5c"),
-                    (48.5, 28.3),
-                    Some(1.44 * M),
-                    Some(134.72),
-                ),
-                row(
-                    "+ L-SA",
-                    Some("lsa"),
-                    (74.5, 2.7),
-                    Some(0.67 * M),
-                    Some(289.55),
-                ),
+                row("A3C", "a3c", (1.2, 0.9), None, None),
+                row("+ NGU", "ngu", (1.6, 0.0), None, None),
+                row("+ GDAN", "gdan", (37.6, 24.1), Some(1.94 * M), Some(100.0)),
+                row("+ A5C", "a5c", (48.5, 28.3), Some(1.44 * M), Some(134.72)),
+                row("+ L-SA", "lsa", (74.5, 2.7), Some(0.67 * M), Some(289.55)),
             ],
         }],
     },
@@ -102,43 +83,31 @@ pub const TABLES: &[Table] = &[
         blocks: &[Block {
             map: "studio-2n2h",
             rows: &[
-                row("A3C + SupCon (GDAN)", Some("gdan"), (44.0, 1.3), None, None),
+                row("A3C + SupCon (GDAN)", "gdan", (44.0, 1.3), None, None),
                 row(
                     "+ uniform sampling",
-                    Some("uniform-sampling"),
+                    "uniform-sampling",
                     (49.6, 7.1),
                     None,
                     None,
                 ),
-                row(
-                    "+ A5C sampling",
-                    Some("a5c-sampling"),
-                    (56.4, 17.6),
-                    None,
-                    None,
-                ),
+                row("+ A5C sampling", "a5c-sampling", (56.4, 17.6), None, None),
                 row(
                     "+ adaptive sampling",
-                    Some("adaptive-sampling"),
+                    "adaptive-sampling",
                     (69.7, 21.0),
                     None,
                     None,
                 ),
-                row(
-                    "+ A5C querying",
-                    Some("a5c-querying"),
-                    (57.6, 14.9),
-                    None,
-                    None,
-                ),
+                row("+ A5C querying", "a5c-querying", (57.6, 14.9), None, None),
                 row(
                     "+ active querying",
-                    Some("active-querying"),
+                    "active-querying",
                     (65.9, 11.6),
                     None,
                     None,
                 ),
-                row("L-SA", Some("lsa"), (86.6, 1.5), None, None),
+                row("L-SA", "lsa", (86.6, 1.5), None, None),
             ],
         }],
     },
@@ -150,57 +119,21 @@ pub const TABLES: &[Table] = &[
             Block {
                 map: "studio-2n2h",
                 rows: &[
-                    row("A3C", Some("a3c"), (45.0, 1.8), Some(1.96 * M), Some(100.0)),
-                    row("+ NGU", None, (45.0, 2.2), Some(1.72 * M), Some(113.95)),
-                    row(
-                        "+ GDAN",
-                        Some("gdan"),
-                        (47.1, 2.6),
-                        Some(1.67 * M),
-                        Some(117.37),
-                    ),
-                    row(
-                        "+ A5C",
-                        Some("a5c"),
-                        (85.4, 1.8),
-                        Some(0.88 * M),
-                        Some(222.73),
-                    ),
-                    row(
-                        "+ L-SA",
-                        Some("lsa"),
-                        (86.6, 1.5),
-                        Some(0.4 * M),
-                        Some(490.0),
-                    ),
+                    row("A3C", "a3c", (45.0, 1.8), Some(1.96 * M), Some(100.0)),
+                    row("+ NGU", "ngu", (45.0, 2.2), Some(1.72 * M), Some(113.95)),
+                    row("+ GDAN", "gdan", (47.1, 2.6), Some(1.67 * M), Some(117.37)),
+                    row("+ A5C", "a5c", (85.4, 1.8), Some(0.88 * M), Some(222.73)),
+                    row("+ L-SA", "lsa", (86.6, 1.5), Some(0.4 * M), Some(490.0)),
                 ],
             },
             Block {
                 map: "maze-2n2h",
                 rows: &[
-                    row("A3C", Some("a3c"), (32.5, 3.5), Some(1.99 * M), Some(100.0)),
-                    row("+ NGU", None, (28.6, 2.2), Some(1.97 * M), None),
-                    row(
-                        "+ GDAN",
-                        Some("gdan"),
-                        (48.9, 9.5),
-                        Some(1.31 * M),
-                        Some(151.91),
-                    ),
-                    row(
-                        "+ A5C",
-                        Some("a5c"),
-                        (61.0, 1.8),
-                        Some(0.61 * M),
-                        Some(326.23),
-                    ),
-                    row(
-                        "+ L-SA",
-                        Some("lsa"),
-                        (62.3, 12.4),
-                        Some(0.40 * M),
-                        Some(497.50),
-                    ),
+                    row("A3C", "a3c", (32.5, 3.5), Some(1.99 * M), Some(100.0)),
+                    row("+ NGU", "ngu", (28.6, 2.2), Some(1.97 * M), None),
+                    row("+ GDAN", "gdan", (48.9, 9.5), Some(1.31 * M), Some(151.91)),
+                    row("+ A5C", "a5c", (61.0, 1.8), Some(0.61 * M), Some(326.23)),
+                    row("+ L-SA", "lsa", (62.3, 12.4), Some(0.40 * M), Some(497.50)),
                 ],
             },
         ],
@@ -213,51 +146,21 @@ pub const TABLES: &[Table] = &[
             Block {
                 map: "studio-3n3h",
                 rows: &[
-                    row("A3C", Some("a3c"), (1.1, 1.3), None, None),
-                    row("+ NGU", None, (0.3, 2.2), None, None),
-                    row(
-                        "+ GDAN",
-                        Some("gdan"),
-                        (57.7, 1.5),
-                        Some(2.0 * M),
-                        Some(100.0),
-                    ),
-                    row(
-                        "+ A5C",
-                        Some("a5c"),
-                        (67.5, 7.3),
-                        Some(1.56 * M),
-                        Some(128.21),
-                    ),
-                    row(
-                        "+ L-SA",
-                        Some("lsa"),
-                        (76.8, 4.1),
-                        Some(0.67 * M),
-                        Some(298.51),
-                    ),
+                    row("A3C", "a3c", (1.1, 1.3), None, None),
+                    row("+ NGU", "ngu", (0.3, 2.2), None, None),
+                    row("+ GDAN", "gdan", (57.7, 1.5), Some(2.0 * M), Some(100.0)),
+                    row("+ A5C", "a5c", (67.5, 7.3), Some(1.56 * M), Some(128.21)),
+                    row("+ L-SA", "lsa", (76.8, 4.1), Some(0.67 * M), Some(298.51)),
                 ],
             },
             Block {
                 map: "studio-8n",
                 rows: &[
-                    row("A3C", Some("a3c"), (0.9, 0.3), None, None),
-                    row("+ NGU", None, (0.1, 0.1), None, None),
-                    row(
-                        "+ GDAN",
-                        Some("gdan"),
-                        (12.4, 2.4),
-                        Some(1.99 * M),
-                        Some(100.0),
-                    ),
-                    row("+ A5C", Some("a5c"), (9.2, 13.9), None, None),
-                    row(
-                        "+ L-SA",
-                        Some("lsa"),
-                        (19.4, 3.2),
-                        Some(0.54 * M),
-                        Some(368.52),
-                    ),
+                    row("A3C", "a3c", (0.9, 0.3), None, None),
+                    row("+ NGU", "ngu", (0.1, 0.1), None, None),
+                    row("+ GDAN", "gdan", (12.4, 2.4), Some(1.99 * M), Some(100.0)),
+                    row("+ A5C", "a5c", (9.2, 13.9), None, None),
+                    row("+ L-SA", "lsa", (19.4, 3.2), Some(0.54 * M), Some(368.52)),
                 ],
             },
         ],
@@ -278,7 +181,7 @@ mod tests {
                 let base = block
                     .rows
                     .iter()
-                    .find(|r| r.method == table.baseline)
+                    .find(|r| Some(r.method) == table.baseline)
                     .and_then(|r| r.updates)
                     .unwrap();
                 for r in block.rows {
@@ -304,9 +207,11 @@ mod tests {
             for block in table.blocks {
                 assert!(block.map.parse::<proto::MapName>().is_ok(), "{}", block.map);
                 for r in block.rows {
-                    if let Some(m) = r.method {
-                        assert!(proto::methods::check_method(m).is_ok(), "{m}");
-                    }
+                    assert!(
+                        proto::methods::check_method(r.method).is_ok(),
+                        "{}",
+                        r.method
+                    );
                 }
             }
         }

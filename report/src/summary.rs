@@ -557,8 +557,7 @@ pub fn paper_tables(by_map: &BTreeMap<String, Vec<MethodSummary>>) -> String {
          ours at the budget given beside it). \"updates\" is what a method's mean curve needs \
          to reach the table's baseline's best rate. SEI is printed as the paper's tables \
          print it, 100 · n_baseline / n_method (for example 1.96 M / 0.4 M = 490 %), the \
-         inverse of SPEC §6's n_A / n_B used in the tables above. NGU is not implemented \
-         here.\n",
+         inverse of SPEC §6's n_A / n_B used in the tables above.\n",
     );
     for table in crate::paper::TABLES {
         md += &format!("\n### Table {}: {}\n", table.number, table.caption);
@@ -573,11 +572,10 @@ pub fn paper_tables(by_map: &BTreeMap<String, Vec<MethodSummary>>) -> String {
                 md += "| algorithm | SR % (paper) | SR % (here) |\n|---|---|---|\n";
             }
             for r in block.rows {
-                let here = find(r.method);
-                let sr = match (r.method, here) {
-                    (None, _) => "not implemented".to_string(),
-                    (Some(_), None) => "not run".to_string(),
-                    (Some(_), Some(h)) => format!(
+                let here = find(Some(r.method));
+                let sr = match here {
+                    None => "not run".to_string(),
+                    Some(h) => format!(
                         "{:.1} ± {:.1} ({} seed{} at {})",
                         100.0 * h.final_success.0,
                         100.0 * h.final_success.1,
@@ -882,6 +880,7 @@ mod tests {
             vec![
                 method("gdan", &[(100.0, 0.1), (200.0, 0.3), (300.0, 0.25)]),
                 method("lsa", &[(100.0, 0.2), (150.0, 0.4)]),
+                method("ngu", &[(100.0, 0.05), (300.0, 0.15)]),
             ],
         );
         let md = paper_tables(&by_map);
@@ -902,10 +901,12 @@ mod tests {
             md.contains("| + L-SA | 86.6 ± 1.5 | 40.0 ± 0.0 (1 seed at 0.1 k) | 0.40 M | no baseline run | 490.00 | — |"),
             "{md}"
         );
+        // NGU's row of Table 3 (Studio-2N2H) from its run; Maze-2N2H's, with no run, "not run".
         assert!(
-            md.contains("| + NGU | 45.0 ± 2.2 | not implemented |"),
+            md.contains("| + NGU | 45.0 ± 2.2 | 15.0 ± 0.0 (1 seed at 0.3 k) | 1.72 M |"),
             "{md}"
         );
+        assert!(md.contains("| + NGU | 28.6 ± 2.2 | not run |"), "{md}");
     }
 
     #[test]
