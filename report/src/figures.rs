@@ -157,7 +157,8 @@ pub fn column_series(
         .collect()
 }
 
-/// The learner's losses, policy entropy, speed and policy lag against updates.
+/// The learner's losses, policy entropy, speed and policy lag against updates; for an NGU run
+/// also its intrinsic reward and its two losses.
 pub fn learner_figures(run_dir: &Path, plots: &Path) -> Result<Vec<PathBuf>, ReportError> {
     let table = Table::read(&run_dir.join(LEARNER_CSV))?;
     let mut written = Vec::new();
@@ -190,9 +191,27 @@ pub fn learner_figures(run_dir: &Path, plots: &Path) -> Result<Vec<PathBuf>, Rep
             "weights versions",
             &[("mean", "policy_lag_mean"), ("max", "policy_lag_max")][..],
         ),
+        (
+            "ngu_intrinsic_reward.png",
+            "ngu: intrinsic reward per episode (before the 0.3 weight)",
+            "reward",
+            &[("intrinsic", "intrinsic_reward")][..],
+        ),
+        (
+            "ngu_losses.png",
+            "ngu losses (mean per update)",
+            "loss",
+            &[("inverse dynamics", "loss_inverse"), ("rnd", "loss_rnd")][..],
+        ),
     ] {
-        // The learner of runs made before `entropy_per_step` did not write it: no figure.
-        if file == "policy_entropy.png" && table.column("entropy_per_step").is_err() {
+        // A column older learners did not write (`entropy_per_step`), or that only NGU runs
+        // fill: no figure without values.
+        let filled = |column: &str| {
+            table
+                .column(column)
+                .is_ok_and(|c| table.rows().iter().any(|r| Table::number(r, c).is_finite()))
+        };
+        if !filled(columns[0].1) {
             continue;
         }
         let chart = Chart {
@@ -373,8 +392,9 @@ mod tests {
         std::fs::remove_dir_all(dir).unwrap();
     }
 
-    /// learner.csv gives four figures; one of a run made before `entropy_per_step` (the
-    /// column removed) gives the other three, and no error.
+    /// learner.csv gives four figures, and an NGU run's (its intrinsic reward and losses
+    /// filled) two more; one of a run made before `entropy_per_step` (the column removed)
+    /// gives the other three, and no error.
     #[test]
     fn learner_figures_draw_entropy_where_the_column_is() {
         let dir = std::env::temp_dir().join(format!("lsa-learner-figs-{}", std::process::id()));
@@ -405,6 +425,16 @@ mod tests {
                 "policy_lag.png"
             ]
         );
+        std::fs::write(
+            dir.join(LEARNER_CSV),
+            format!(
+                "{header},intrinsic_reward,loss_inverse,loss_rnd\n\
+                 10,5.0,1.0,0.5,20.0,1.09,,2.0,3,650.5,1.05,0.002\n"
+            ),
+        )
+        .unwrap();
+        let written = names(learner_figures(&dir, &dir).unwrap());
+        assert_eq!(written[4..], ["ngu_intrinsic_reward.png", "ngu_losses.png"]);
         let old_header = header.replace("entropy_per_step,", "");
         std::fs::write(
             dir.join(LEARNER_CSV),

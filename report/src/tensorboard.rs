@@ -163,7 +163,7 @@ fn cell(table: &Table, row: &[String], name: &str) -> f64 {
 }
 
 fn learner_events(table: &Table, from: usize) -> Rows {
-    const SCALARS: [(&str, &str); 15] = [
+    const SCALARS: [(&str, &str); 18] = [
         ("losses/total", "loss_total"),
         ("losses/policy", "loss_policy"),
         ("losses/value", "loss_value"),
@@ -179,6 +179,9 @@ fn learner_events(table: &Table, from: usize) -> Rows {
         ("learner/training_success", "training_success"),
         ("learner/supcon_share", "supcon_share"),
         ("learner/episodes", "episodes"),
+        ("ngu/intrinsic_reward", "intrinsic_reward"),
+        ("losses/inverse_dynamics", "loss_inverse"),
+        ("losses/rnd", "loss_rnd"),
     ];
     table.rows()[from..]
         .iter()

@@ -440,3 +440,55 @@ fn bench_reports_each_measurement_on_each_thread_count() {
         "{stderr}"
     );
 }
+
+/// A learner and an actor of different methods on one run (`--method ngu` against `lsa`):
+/// the weights message holds NGU's networks too, so the actor stops with one line naming both
+/// sizes and the likely cause, instead of acting with a misread network.
+#[test]
+fn an_actor_of_another_method_stops_with_one_line() {
+    let scratch = Scratch::new("learner-method");
+    let prefix = unique_prefix("learner-method");
+    let dir = scratch.path().join("run");
+    let dir_s = dir.to_str().unwrap();
+    let daemon = Process::start(
+        "storage-daemon",
+        &[
+            "run",
+            "--run-dir",
+            dir_s,
+            "--prefix",
+            &prefix,
+            "--method",
+            "ngu",
+            "--warmup",
+            "2",
+            "--capacity",
+            "100",
+        ],
+        &scratch.path().join("daemon.log"),
+    );
+    let mut args = learner_args(dir_s, &prefix, "0");
+    args[6] = "ngu";
+    let learner = Process::start("learner", &args, &scratch.path().join("learner.log"));
+    let mut actor = Process::start(
+        "actor",
+        &["run", "--prefix", &prefix, "--method", "lsa"],
+        &scratch.path().join("actor.log"),
+    );
+    // Its warm-up (two random successes) comes first.
+    let status = actor.wait_timeout(3 * LONG).expect("the actor stops");
+    let log = actor.log();
+    assert_eq!(status.code(), Some(1), "{log}");
+    let error: Vec<&str> = log
+        .lines()
+        .filter(|l| l.contains("do the learner and the actors run the same --method?"))
+        .collect();
+    assert_eq!(error.len(), 1, "{log}");
+    assert!(
+        error[0]
+            .contains("the learner's weights have 1125899 values, this actor's networks 816616"),
+        "{log}"
+    );
+    learner.signal_and_wait(libc::SIGTERM);
+    daemon.signal_and_wait(libc::SIGTERM);
+}

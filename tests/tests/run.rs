@@ -199,6 +199,9 @@ fn an_ngu_run_trains_on_the_intrinsic_reward_and_logs_it() {
         .map(|r| r[0].parse().unwrap())
         .collect();
     assert_eq!(evaluated, [50, 100], "{evaluated:?}");
+    for f in ["plots/ngu_intrinsic_reward.png", "plots/ngu_losses.png"] {
+        assert!(dir.join(f).exists(), "no {f}");
+    }
     assert_eq!(shm_files(&prefix), 0, "shared memory left behind");
 }
 
