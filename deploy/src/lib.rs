@@ -8,6 +8,7 @@
 //! A run reached its budget when the learner exited 0; `finished` is written then and only
 //! then, so an interrupted run is continued by `--resume` (and by `experiment.sh`).
 
+pub mod bridge;
 pub mod children;
 pub mod config;
 pub mod dashboard;

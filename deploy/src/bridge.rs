@@ -1,0 +1,917 @@
+//! `bridge`: one run's hosts joined over zenoh, without changing the processes.
+//!
+//! iceoryx2 is shared memory on one host. A bridge process on each host carries a run's
+//! messages between its local iceoryx2 services and a zenoh session (plain zenoh 1.x: the
+//! iceoryx2 tunnel crates stop at iceoryx2 0.8 and relay no request-response):
+//!
+//! - on the **learner host** (`bridge learner --listen E`) it takes the rollouts, goal states and
+//!   episode results that actor hosts put on zenoh and publishes them into the local services,
+//!   and puts the learner's weights and the daemon's querying distribution on zenoh;
+//! - on an **actor host** (`bridge actors --connect E`) it forwards the local actors' rollouts,
+//!   goal states and results to zenoh and publishes the weights and the distribution into the
+//!   local services for them.
+//!
+//! The data channels never drop: zenoh's links are reliable (TCP or TLS), its congestion
+//! control blocks, queues are bounded, and a
+//! full queue blocks the local actors through iceoryx2 as on one host; an actor host forwards
+//! nothing until the learner host's subscribers are there. Weights and the distribution are
+//! latest-value (a ring of one, stale ones dropped); a joining actor host asks for the current
+//! weights at once. The SupCon request/response stays on the learner host.
+//!
+//! Every zenoh message is sealed with the protocol version, the run id and the map
+//! ([`seal`]); one of another build, run or map is refused with one line and never reaches
+//! iceoryx2. An actor host first asks the learner host who it is ([`probe`], key `lsa/run`):
+//! another map or run, or no answer, ends it with one line. The payloads travel as the bytes of
+//! their `#[repr(C)]` types (a rollout only up to its last step), so both hosts must run the same
+//! build on the same architecture, which the protocol version stands for.
+//!
+//! Scouting is off: a session talks only to the endpoints it is given.
+
+use std::collections::BTreeSet;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, anyhow, bail};
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::prelude::*;
+use proto::episode::EpisodeResult;
+use proto::goal::GoalState;
+use proto::querying::QueryingDistribution;
+use proto::rollout::Rollout;
+use proto::weights::WeightsHeader;
+use proto::{MAX_ACTORS, MAX_EPISODE_STEPS, MapName, PROTOCOL_VERSION, STACK_BYTES, ServiceNames};
+use serde::{Deserialize, Serialize};
+use tracing::{info, warn};
+use zenoh::Wait;
+use zenoh::handlers::{FifoChannel, RingChannel};
+use zenoh::qos::CongestionControl;
+
+/// The learner host's answer to a probe.
+pub const KEY_RUN: &str = "lsa/run";
+const KEY_ROLLOUT: &str = "lsa/rollout";
+const KEY_GOAL: &str = "lsa/goal";
+const KEY_RESULT: &str = "lsa/result";
+const KEY_WEIGHTS: &str = "lsa/weights";
+const KEY_QUERYING: &str = "lsa/querying";
+
+/// How long an actor host waits for the learner host's answer.
+pub const PROBE_TIMEOUT: Duration = Duration::from_secs(10);
+/// Between two progress lines.
+const REPORT_EVERY: Duration = Duration::from_secs(10);
+const MAGIC: &[u8; 4] = b"LSAb";
+
+/// `E` as a zenoh endpoint: `tcp/HOST:PORT` or `tls/HOST:PORT` as given, a bare port on
+/// 127.0.0.1 (`7447` → `tcp/127.0.0.1:7447`); anything else is refused.
+pub fn endpoint(text: &str) -> Result<String, String> {
+    if text.parse::<u16>().is_ok() {
+        return Ok(format!("tcp/127.0.0.1:{text}"));
+    }
+    let ok = ["tcp/", "tls/"].iter().any(|scheme| {
+        text.strip_prefix(scheme)
+            .and_then(|rest| rest.rsplit_once(':'))
+            .is_some_and(|(host, port)| !host.is_empty() && port.parse::<u16>().is_ok())
+    });
+    if ok {
+        Ok(text.to_string())
+    } else {
+        Err(format!(
+            "`{text}` is not an endpoint: give tcp/HOST:PORT, tls/HOST:PORT or a port (on \
+             127.0.0.1)"
+        ))
+    }
+}
+
+/// How a session secures its link (all optional; see the README's "Actors on other hosts").
+#[derive(Debug, Clone, Default)]
+pub struct Security {
+    /// TLS: the certificate authority that signed the learner host's certificate.
+    pub tls_root_ca: Option<String>,
+    /// TLS, learner host: its certificate and private key.
+    pub tls_certificate: Option<String>,
+    /// TLS, learner host: its private key.
+    pub tls_private_key: Option<String>,
+    /// User/password: an actor host's user name.
+    pub user: Option<String>,
+    /// User/password: an actor host's password.
+    pub password: Option<String>,
+    /// User/password, learner host: a file of `user:password` lines it accepts.
+    pub users_file: Option<String>,
+}
+
+/// The zenoh configuration of one side: peer mode, no scouting, listening on `listen` (only)
+/// and connecting to `connect` (only).
+fn config(
+    listen: Option<&str>,
+    connect: Option<&str>,
+    security: &Security,
+) -> Result<zenoh::Config> {
+    let mut c = zenoh::Config::default();
+    let mut set = |key: &str, value: String| {
+        c.insert_json5(key, &value)
+            .map_err(|e| anyhow!("zenoh setting {key} = {value}: {e}"))
+    };
+    let list = |e: Option<&str>| serde_json::to_string(&e.into_iter().collect::<Vec<_>>());
+    set("mode", "\"peer\"".into())?;
+    set("scouting/multicast/enabled", "false".into())?;
+    set("scouting/gossip/enabled", "false".into())?;
+    set("listen/endpoints", list(listen)?)?;
+    set("connect/endpoints", list(connect)?)?;
+    let quoted = |v: &str| serde_json::to_string(v).expect("a string");
+    for (key, value) in [
+        (
+            "transport/link/tls/root_ca_certificate",
+            &security.tls_root_ca,
+        ),
+        (
+            "transport/link/tls/listen_certificate",
+            &security.tls_certificate,
+        ),
+        (
+            "transport/link/tls/listen_private_key",
+            &security.tls_private_key,
+        ),
+        ("transport/auth/usrpwd/user", &security.user),
+        ("transport/auth/usrpwd/password", &security.password),
+        (
+            "transport/auth/usrpwd/dictionary_file",
+            &security.users_file,
+        ),
+    ] {
+        if let Some(v) = value {
+            set(key, quoted(v))?;
+        }
+    }
+    Ok(c)
+}
+
+/// What travels before every payload.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Seal {
+    /// The sender's [`PROTOCOL_VERSION`].
+    pub version: u32,
+    /// The sender's run.
+    pub run_id: u64,
+    /// The sender's map.
+    pub map: String,
+}
+
+/// `payload` sealed: magic, version, run id, the map's name (one length byte), the payload.
+pub fn seal(s: &Seal, payload: &[u8]) -> Vec<u8> {
+    let map = s.map.as_bytes();
+    let mut out = Vec::with_capacity(17 + map.len() + payload.len());
+    out.extend_from_slice(MAGIC);
+    out.extend_from_slice(&s.version.to_le_bytes());
+    out.extend_from_slice(&s.run_id.to_le_bytes());
+    out.push(map.len() as u8);
+    out.extend_from_slice(map);
+    out.extend_from_slice(payload);
+    out
+}
+
+/// The seal and the payload of a message; the reason when it is not one of ours.
+pub fn unseal(bytes: &[u8]) -> Result<(Seal, &[u8]), String> {
+    if bytes.len() < 17 || &bytes[..4] != MAGIC {
+        return Err(format!(
+            "a message of {} bytes without the bridge's seal",
+            bytes.len()
+        ));
+    }
+    let version = u32::from_le_bytes(bytes[4..8].try_into().expect("4 bytes"));
+    let run_id = u64::from_le_bytes(bytes[8..16].try_into().expect("8 bytes"));
+    let n = usize::from(bytes[16]);
+    let map = bytes
+        .get(17..17 + n)
+        .and_then(|m| std::str::from_utf8(m).ok())
+        .ok_or("a seal with a broken map name")?
+        .to_string();
+    Ok((
+        Seal {
+            version,
+            run_id,
+            map,
+        },
+        &bytes[17 + n..],
+    ))
+}
+
+impl Seal {
+    /// Why a message sealed with `self` does not belong to `ours`, in a few words.
+    fn mismatch(&self, ours: &Seal) -> Option<String> {
+        if self.version != ours.version {
+            Some(format!(
+                "protocol version {} (this build speaks {})",
+                self.version, ours.version
+            ))
+        } else if self.map != ours.map {
+            Some(format!("map {} (this run's is {})", self.map, ours.map))
+        } else if self.run_id != ours.run_id {
+            Some(format!(
+                "run {:016x} (this one is {:016x})",
+                self.run_id, ours.run_id
+            ))
+        } else {
+            None
+        }
+    }
+}
+
+/// The learner host's answer to a probe: who it is, and the first actor id the asking host
+/// may use (each probe reserves the ids it asks for).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Announce {
+    /// Its protocol version.
+    pub version: u32,
+    /// Its run id, 16 hex digits.
+    pub run_id: String,
+    /// Its map.
+    pub map: String,
+    /// The first of the actor ids reserved for the asking host.
+    pub first_actor_id: u32,
+}
+
+/// The bytes of a `#[repr(C)]` message.
+fn bytes_of<T: Copy>(value: &T) -> &[u8] {
+    // SAFETY: `T` is one of proto's `#[repr(C)]` payloads: plain data with no padding (proto's
+    // layout test), fully written by its sender.
+    unsafe { std::slice::from_raw_parts((value as *const T).cast::<u8>(), size_of::<T>()) }
+}
+
+/// Bytes of a rollout before its observations.
+const ROLLOUT_HEAD: usize = size_of::<Rollout>() - MAX_EPISODE_STEPS * STACK_BYTES;
+
+/// A rollout's bytes up to its last step's observation.
+fn rollout_bytes(r: &Rollout) -> &[u8] {
+    let steps = (r.steps as usize).min(MAX_EPISODE_STEPS);
+    &bytes_of(r)[..ROLLOUT_HEAD + steps * STACK_BYTES]
+}
+
+/// Checks that `bytes` are a whole `T` (`exact`) or a rollout's head and whole steps.
+fn check_len<T>(bytes: &[u8], what: &str) -> Result<(), String> {
+    let fits = if what == "rollout" {
+        bytes.len() >= ROLLOUT_HEAD
+            && (bytes.len() - ROLLOUT_HEAD).is_multiple_of(STACK_BYTES)
+            && bytes.len() <= size_of::<T>()
+    } else {
+        bytes.len() == size_of::<T>()
+    };
+    if fits {
+        Ok(())
+    } else {
+        Err(format!("a {what} of {} bytes", bytes.len()))
+    }
+}
+
+type Pub<T> = iceoryx2::port::publisher::Publisher<ipc::Service, T, ()>;
+type Factory<T> =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>;
+
+/// Publishes `bytes` (checked by [`check_len`]) as a `T` into a local service once it has a
+/// reader, the rest of the `T` zeroed; `false` on a signal while waiting.
+fn publish_bytes<T: std::fmt::Debug + ZeroCopySend + 'static>(
+    node: &Node<ipc::Service>,
+    service: &Factory<T>,
+    publisher: &Pub<T>,
+    bytes: &[u8],
+) -> Result<bool> {
+    while service.dynamic_config().number_of_subscribers() == 0 {
+        if node.wait(Duration::from_millis(20)).is_err() {
+            return Ok(false);
+        }
+        let _ = publisher.update_connections();
+    }
+    let mut sample = publisher
+        .loan_uninit()
+        .map_err(|e| anyhow!("cannot loan a sample: {e:?}"))?;
+    let out = sample.payload_mut().as_mut_ptr().cast::<u8>();
+    // SAFETY: `bytes` is at most one `T` long (check_len); the rest of the sample is zeroed, so
+    // every byte of the `T` is written before it is taken as initialised.
+    let sample = unsafe {
+        std::ptr::copy_nonoverlapping(bytes.as_ptr(), out, bytes.len());
+        std::ptr::write_bytes(out.add(bytes.len()), 0, size_of::<T>() - bytes.len());
+        sample.assume_init()
+    };
+    sample
+        .send()
+        .map_err(|e| anyhow!("cannot publish locally: {e:?}"))?;
+    Ok(true)
+}
+
+/// What one side counts between progress lines.
+#[derive(Default)]
+struct Traffic {
+    messages: u64,
+    bytes: u64,
+    actors: BTreeSet<u32>,
+    refused: u64,
+}
+
+/// Says a refused message once per reason and sender kind, counting the rest.
+#[derive(Default)]
+struct Refused(BTreeSet<String>);
+
+impl Refused {
+    fn say(&mut self, what: &str, why: &str) {
+        if self.0.insert(format!("{what}: {why}")) {
+            warn!("refused a {what} of {why}; such messages are dropped, not mixed in");
+        }
+    }
+}
+
+/// A zenoh error as one line naming what failed.
+fn zerr(what: &'static str) -> impl Fn(zenoh::Error) -> anyhow::Error {
+    move |e| anyhow!("zenoh {what}: {e}")
+}
+
+/// The iceoryx2 node of the run's prefix.
+fn node(prefix: &str) -> Result<(Node<ipc::Service>, ServiceNames)> {
+    let names = ServiceNames::new(prefix)?;
+    let node = NodeBuilder::new()
+        .config(&proto::run_config(prefix)?)
+        .create::<ipc::Service>()
+        .map_err(|e| anyhow!("cannot create the bridge's iceoryx2 node: {e:?}"))?;
+    Ok((node, names))
+}
+
+/// The learner host's side, until SIGINT or SIGTERM: listens on `listen`; `local_actors` ids
+/// are the learner host's own.
+pub fn learner_side(
+    listen: &str,
+    prefix: &str,
+    ours: &Seal,
+    local_actors: u32,
+    security: &Security,
+) -> Result<()> {
+    let session = zenoh::open(config(Some(listen), None, security)?)
+        .wait()
+        .map_err(|e| anyhow!("cannot listen on {listen}: {e}"))?;
+    let (node, names) = node(prefix)?;
+    let port = |what: &str, e: &dyn std::fmt::Debug| anyhow!("cannot open the {what} port: {e:?}");
+    let rollout_service = proto::rollout::open_service(&node, &names)?;
+    let goal_service = proto::goal::open_service(&node, &names)?;
+    let result_service = proto::episode::open_service(&node, &names)?;
+    let rollouts = rollout_service
+        .publisher_builder()
+        .create()
+        .map_err(|e| port("rollout", &e))?;
+    let goals = goal_service
+        .publisher_builder()
+        .create()
+        .map_err(|e| port("goal-state", &e))?;
+    let results = result_service
+        .publisher_builder()
+        .create()
+        .map_err(|e| port("episode-result", &e))?;
+    let weights = proto::weights::open_service(&node, &names)?
+        .subscriber_builder()
+        .create()
+        .map_err(|e| port("weights", &e))?;
+    let querying = proto::querying::open_service(&node, &names)?
+        .subscriber_builder()
+        .create()
+        .map_err(|e| port("querying", &e))?;
+    let z_rollouts = session
+        .declare_subscriber(KEY_ROLLOUT)
+        .with(FifoChannel::new(2))
+        .wait()
+        .map_err(zerr("rollout subscriber"))?;
+    let z_goals = session
+        .declare_subscriber(KEY_GOAL)
+        .with(FifoChannel::new(16))
+        .wait()
+        .map_err(zerr("goal-state subscriber"))?;
+    let z_results = session
+        .declare_subscriber(KEY_RESULT)
+        .with(FifoChannel::new(64))
+        .wait()
+        .map_err(zerr("episode-result subscriber"))?;
+    let latest = |key: &'static str| {
+        session
+            .declare_publisher(key)
+            .congestion_control(CongestionControl::Drop)
+            .wait()
+    };
+    let z_weights = latest(KEY_WEIGHTS).map_err(zerr("weights publisher"))?;
+    let z_querying = latest(KEY_QUERYING).map_err(zerr("querying publisher"))?;
+    let q_run = session
+        .declare_queryable(KEY_RUN)
+        .wait()
+        .map_err(zerr("run queryable"))?;
+    let q_weights = session
+        .declare_queryable(KEY_WEIGHTS)
+        .wait()
+        .map_err(zerr("weights queryable"))?;
+    info!(
+        "listening on {listen} for actor hosts of run {:016x} on {}",
+        ours.run_id, ours.map
+    );
+
+    let mut next_actor_id = local_actors;
+    let mut newest_weights: Option<Vec<u8>> = None;
+    let mut traffic = Traffic::default();
+    let mut refused = Refused::default();
+    let mut since = Instant::now();
+    loop {
+        if node.wait(Duration::ZERO).is_err() {
+            break;
+        }
+        let mut busy = false;
+        while let Some(sample) = weights
+            .receive()
+            .map_err(|e| anyhow!("cannot read the weights: {e:?}"))?
+        {
+            let header = sample.user_header();
+            let mut payload = bytes_of(header).to_vec();
+            payload.extend(sample.payload().iter().flat_map(|v| v.to_le_bytes()));
+            let sealed = seal(ours, &payload);
+            z_weights
+                .put(sealed.clone())
+                .wait()
+                .map_err(zerr("weights put"))?;
+            if newest_weights.is_none() {
+                info!(
+                    "the learner's weights (version {}, {} values) go to the actor hosts",
+                    header.weights_version, header.n_params
+                );
+            }
+            newest_weights = Some(sealed);
+            busy = true;
+        }
+        while let Some(sample) = querying
+            .receive()
+            .map_err(|e| anyhow!("cannot read the querying distribution: {e:?}"))?
+        {
+            z_querying
+                .put(seal(ours, bytes_of(sample.payload())))
+                .wait()
+                .map_err(zerr("querying put"))?;
+            busy = true;
+        }
+        while let Ok(Some(query)) = q_run.try_recv() {
+            let asked: u32 = query
+                .parameters()
+                .get("actors")
+                .and_then(|n| n.parse().ok())
+                .unwrap_or(0);
+            if next_actor_id + asked > MAX_ACTORS as u32 {
+                let why = format!(
+                    "the run has room for {} more actors, not {asked} ({MAX_ACTORS} at most)",
+                    MAX_ACTORS as u32 - next_actor_id
+                );
+                let _ = query.reply_err(why).wait();
+                continue;
+            }
+            let announce = Announce {
+                version: ours.version,
+                run_id: format!("{:016x}", ours.run_id),
+                map: ours.map.clone(),
+                first_actor_id: next_actor_id,
+            };
+            next_actor_id += asked;
+            info!(
+                "an actor host joins with {asked} actor(s), ids {} to {}",
+                announce.first_actor_id,
+                next_actor_id.saturating_sub(1)
+            );
+            query
+                .reply(KEY_RUN, serde_json::to_vec(&announce)?)
+                .wait()
+                .map_err(zerr("run reply"))?;
+        }
+        while let Ok(Some(query)) = q_weights.try_recv() {
+            if let Some(w) = &newest_weights {
+                query
+                    .reply(KEY_WEIGHTS, w.clone())
+                    .wait()
+                    .map_err(zerr("weights reply"))?;
+            }
+        }
+        macro_rules! forward {
+            ($sub:expr, $what:literal, $ty:ty, $service:expr, $publisher:expr) => {
+                while let Ok(Some(sample)) = $sub.try_recv() {
+                    busy = true;
+                    let bytes = sample.payload().to_bytes();
+                    let checked = unseal(&bytes).and_then(|(s, payload)| match s.mismatch(ours) {
+                        Some(why) => Err(why),
+                        None => check_len::<$ty>(payload, $what).map(|()| payload),
+                    });
+                    match checked {
+                        Err(why) => {
+                            traffic.refused += 1;
+                            refused.say($what, &why);
+                        }
+                        Ok(payload) => {
+                            if !publish_bytes::<$ty>(&node, &$service, &$publisher, payload)? {
+                                return Ok(());
+                            }
+                            traffic.messages += 1;
+                            traffic.bytes += bytes.len() as u64;
+                            // Every one of these payloads starts with its version and actor id.
+                            let id = u32::from_le_bytes(payload[4..8].try_into().expect("4"));
+                            traffic.actors.insert(id);
+                        }
+                    }
+                }
+            };
+        }
+        forward!(z_rollouts, "rollout", Rollout, rollout_service, rollouts);
+        forward!(z_goals, "goal state", GoalState, goal_service, goals);
+        forward!(
+            z_results,
+            "episode result",
+            EpisodeResult,
+            result_service,
+            results
+        );
+        if since.elapsed() >= REPORT_EVERY {
+            let secs = since.elapsed().as_secs_f64();
+            info!(
+                "{} remote actor(s) in the last {secs:.0} s: {:.1} messages/s, {:.2} MB/s from \
+                 actor hosts, {} refused",
+                traffic.actors.len(),
+                traffic.messages as f64 / secs,
+                traffic.bytes as f64 / secs / 1e6,
+                traffic.refused
+            );
+            traffic = Traffic::default();
+            since = Instant::now();
+        }
+        if !busy && node.wait(Duration::from_millis(1)).is_err() {
+            break;
+        }
+    }
+    info!("bridge stopped");
+    Ok(())
+}
+
+/// Asks the learner host at `connect` who it is, reserving `actors` actor ids; one line when
+/// nobody answers in [`PROBE_TIMEOUT`] (the session may still be connecting: the question is
+/// asked again every second until then), or the answer is refused.
+pub fn probe(session: &zenoh::Session, connect: &str, actors: u32) -> Result<Announce> {
+    let started = Instant::now();
+    while started.elapsed() < PROBE_TIMEOUT {
+        let asked = Instant::now();
+        let replies = session
+            .get(format!("{KEY_RUN}?actors={actors}"))
+            .timeout(Duration::from_secs(1))
+            .wait()
+            .map_err(|e| anyhow!("cannot ask the learner host at {connect}: {e}"))?;
+        if let Ok(reply) = replies.recv() {
+            return match reply.into_result() {
+                Ok(sample) => {
+                    serde_json::from_slice(&sample.payload().to_bytes()).with_context(|| {
+                        format!("the learner host at {connect} answered in another format")
+                    })
+                }
+                Err(e) => bail!(
+                    "the learner host at {connect} refused: {}",
+                    String::from_utf8_lossy(&e.payload().to_bytes())
+                ),
+            };
+        }
+        // No route yet answers at once: wait out the second before asking again.
+        std::thread::sleep(Duration::from_secs(1).saturating_sub(asked.elapsed()));
+    }
+    bail!(
+        "no learner host answers at {connect} (within {} s): is its run.sh started with \
+         --listen there, and the port reachable?",
+        PROBE_TIMEOUT.as_secs()
+    )
+}
+
+/// What an actor host is told.
+#[derive(Debug, Clone)]
+pub struct ActorSide {
+    /// The learner host's endpoint.
+    pub connect: String,
+    /// This host's iceoryx2 prefix.
+    pub prefix: String,
+    /// The map this host's actors play.
+    pub map: MapName,
+    /// The run to join (0: whichever the learner host runs).
+    pub run_id: u64,
+    /// Actors on this host (the ids to reserve).
+    pub actors: u32,
+    /// How the link is secured.
+    pub security: Security,
+}
+
+/// Opens an actor host's session and checks the learner host's answer against `side`: its
+/// protocol, its map and (when given) its run; the session and the answer.
+pub fn join(side: &ActorSide) -> Result<(zenoh::Session, Announce)> {
+    let session = zenoh::open(config(None, Some(&side.connect), &side.security)?)
+        .wait()
+        .map_err(|e| anyhow!("cannot open a session to {}: {e}", side.connect))?;
+    let announce = probe(&session, &side.connect, side.actors)?;
+    if announce.version != PROTOCOL_VERSION {
+        bail!(
+            "the learner host at {} speaks protocol version {}, this build {PROTOCOL_VERSION}: \
+             run the same build on both",
+            side.connect,
+            announce.version
+        );
+    }
+    if announce.map != side.map.as_str() {
+        bail!(
+            "the learner host at {} trains {}, this host was started for {}",
+            side.connect,
+            announce.map,
+            side.map
+        );
+    }
+    if side.run_id != 0 && announce.run_id != format!("{:016x}", side.run_id) {
+        bail!(
+            "the learner host at {} runs run {}, not {:016x}",
+            side.connect,
+            announce.run_id,
+            side.run_id
+        );
+    }
+    Ok((session, announce))
+}
+
+/// An actor host's side, until SIGINT or SIGTERM, on a session [`join`] opened.
+pub fn actor_side(side: &ActorSide, session: &zenoh::Session, ours: &Seal) -> Result<()> {
+    let (node, names) = node(&side.prefix)?;
+    let port = |what: &str, e: &dyn std::fmt::Debug| anyhow!("cannot open the {what} port: {e:?}");
+    let rollouts = proto::rollout::open_service(&node, &names)?
+        .subscriber_builder()
+        .create()
+        .map_err(|e| port("rollout", &e))?;
+    let goals = proto::goal::open_service(&node, &names)?
+        .subscriber_builder()
+        .create()
+        .map_err(|e| port("goal-state", &e))?;
+    let results = proto::episode::open_service(&node, &names)?
+        .subscriber_builder()
+        .create()
+        .map_err(|e| port("episode-result", &e))?;
+    let querying_service = proto::querying::open_service(&node, &names)?;
+    let querying = querying_service
+        .publisher_builder()
+        .create()
+        .map_err(|e| port("querying", &e))?;
+    let weights_service = proto::weights::open_service(&node, &names)?;
+    let mut weights: Option<(
+        usize,
+        iceoryx2::port::publisher::Publisher<_, [f32], WeightsHeader>,
+    )> = None;
+    let data = |key: &'static str| {
+        session
+            .declare_publisher(key)
+            .congestion_control(CongestionControl::Block)
+            .wait()
+    };
+    let z_rollouts = data(KEY_ROLLOUT).map_err(zerr("rollout publisher"))?;
+    let z_goals = data(KEY_GOAL).map_err(zerr("goal-state publisher"))?;
+    let z_results = data(KEY_RESULT).map_err(zerr("episode-result publisher"))?;
+    let z_weights = session
+        .declare_subscriber(KEY_WEIGHTS)
+        .with(RingChannel::new(1))
+        .wait()
+        .map_err(zerr("weights subscriber"))?;
+    let z_querying = session
+        .declare_subscriber(KEY_QUERYING)
+        .with(RingChannel::new(1))
+        .wait()
+        .map_err(zerr("querying subscriber"))?;
+    info!(
+        "joined run {:016x} on {} at {}",
+        ours.run_id, ours.map, side.connect
+    );
+
+    let mut refused = Refused::default();
+    let mut traffic = Traffic::default();
+    let mut since = Instant::now();
+    let mut connected = false;
+    // Since the last (re)connection: whether weights came, and when they were last asked for.
+    let mut have_weights = false;
+    let mut asked: Option<Instant> = None;
+    let mut last_connect = Instant::now();
+    loop {
+        if node.wait(Duration::ZERO).is_err() {
+            break;
+        }
+        // Nothing is forwarded while the learner host's subscribers are not there: the local
+        // actors wait (their queues fill), nothing is put into the void.
+        let matching = z_rollouts
+            .matching_status()
+            .wait()
+            .map_err(zerr("matching status"))?
+            .matching();
+        if matching != connected {
+            connected = matching;
+            if connected {
+                info!("connected to the learner host at {}", side.connect);
+                (have_weights, asked) = (false, None);
+            } else {
+                warn!(
+                    "lost the learner host at {}; holding the actors until it is back",
+                    side.connect
+                );
+            }
+        }
+        let mut incoming = Vec::new();
+        // The current weights at once, not at the learner's next step (which may wait for these
+        // very actors): asked for every second until some come.
+        if connected && !have_weights && asked.is_none_or(|t| t.elapsed() >= Duration::from_secs(1))
+        {
+            asked = Some(Instant::now());
+            let replies = session
+                .get(KEY_WEIGHTS)
+                .timeout(Duration::from_secs(2))
+                .wait()
+                .map_err(zerr("weights query"))?;
+            while let Ok(reply) = replies.recv() {
+                if let Ok(sample) = reply.into_result() {
+                    incoming.push(sample.payload().to_bytes().into_owned());
+                }
+            }
+        }
+        while let Ok(Some(sample)) = z_weights.try_recv() {
+            incoming.push(sample.payload().to_bytes().into_owned());
+        }
+        let mut busy = !incoming.is_empty();
+        for bytes in incoming {
+            match unseal(&bytes).and_then(|(s, p)| s.mismatch(ours).map_or(Ok(p), Err)) {
+                Err(why) => refused.say("weights message", &why),
+                Ok(payload) => {
+                    let header_len = size_of::<WeightsHeader>();
+                    if payload.len() < header_len || !(payload.len() - header_len).is_multiple_of(4)
+                    {
+                        refused.say("weights message", &format!("{} bytes", payload.len()));
+                        continue;
+                    }
+                    // SAFETY: `header_len` bytes of a `WeightsHeader`, plain data.
+                    let header: WeightsHeader =
+                        unsafe { std::ptr::read_unaligned(payload.as_ptr().cast()) };
+                    let values: Vec<f32> = payload[header_len..]
+                        .chunks_exact(4)
+                        .map(|b| f32::from_le_bytes(b.try_into().expect("4 bytes")))
+                        .collect();
+                    if weights.as_ref().is_none_or(|(n, _)| *n != values.len()) {
+                        let publisher = weights_service
+                            .publisher_builder()
+                            .initial_max_slice_len(values.len())
+                            .create()
+                            .map_err(|e| port("weights", &e))?;
+                        weights = Some((values.len(), publisher));
+                    }
+                    let (_, publisher) = weights.as_ref().expect("just made");
+                    let mut sample = publisher
+                        .loan_slice_uninit(values.len())
+                        .map_err(|e| anyhow!("cannot loan a weights sample: {e:?}"))?;
+                    *sample.user_header_mut() = header;
+                    sample
+                        .write_from_slice(&values)
+                        .send()
+                        .map_err(|e| anyhow!("cannot publish the weights: {e:?}"))?;
+                    if !have_weights {
+                        info!(
+                            "the learner's weights (version {}) reach this host's actors",
+                            header.weights_version
+                        );
+                    }
+                    have_weights = true;
+                }
+            }
+        }
+        if last_connect.elapsed() >= Duration::from_secs(1) {
+            // Actors that started since get the newest weights from the history at once.
+            if let Some((_, publisher)) = &weights {
+                let _ = publisher.update_connections();
+            }
+            last_connect = Instant::now();
+        }
+        while let Ok(Some(sample)) = z_querying.try_recv() {
+            busy = true;
+            let bytes = sample.payload().to_bytes();
+            let checked = unseal(&bytes).and_then(|(s, p)| match s.mismatch(ours) {
+                Some(why) => Err(why),
+                None => check_len::<QueryingDistribution>(p, "querying distribution").map(|()| p),
+            });
+            match checked {
+                Err(why) => refused.say("querying distribution", &why),
+                Ok(payload) => {
+                    if !publish_bytes(&node, &querying_service, &querying, payload)? {
+                        return Ok(());
+                    }
+                }
+            }
+        }
+        if connected {
+            macro_rules! forward {
+                ($sub:expr, $publisher:expr, $bytes:expr, $what:literal) => {
+                    while let Some(sample) = $sub
+                        .receive()
+                        .map_err(|e| anyhow!("cannot read a local {}: {e:?}", $what))?
+                    {
+                        busy = true;
+                        let sealed = seal(ours, $bytes(sample.payload()));
+                        traffic.messages += 1;
+                        traffic.bytes += sealed.len() as u64;
+                        $publisher
+                            .put(sealed)
+                            .wait()
+                            .map_err(zerr(concat!($what, " put")))?;
+                    }
+                };
+            }
+            forward!(rollouts, z_rollouts, rollout_bytes, "rollout");
+            forward!(goals, z_goals, bytes_of::<GoalState>, "goal state");
+            forward!(
+                results,
+                z_results,
+                bytes_of::<EpisodeResult>,
+                "episode result"
+            );
+        }
+        if since.elapsed() >= REPORT_EVERY {
+            let secs = since.elapsed().as_secs_f64();
+            info!(
+                "{:.1} messages/s, {:.2} MB/s to the learner host{}",
+                traffic.messages as f64 / secs,
+                traffic.bytes as f64 / secs / 1e6,
+                if connected { "" } else { " (not connected)" }
+            );
+            traffic = Traffic::default();
+            since = Instant::now();
+        }
+        if !busy && node.wait(Duration::from_millis(1)).is_err() {
+            break;
+        }
+    }
+    info!("bridge stopped");
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn endpoints_are_checked_and_a_bare_port_is_local() {
+        assert_eq!(endpoint("7447").unwrap(), "tcp/127.0.0.1:7447");
+        assert_eq!(endpoint("tcp/10.0.0.2:9000").unwrap(), "tcp/10.0.0.2:9000");
+        assert_eq!(endpoint("tls/learner:9000").unwrap(), "tls/learner:9000");
+        for bad in ["udp/1.2.3.4:5", "tcp/:5", "tcp/host", "host:5", "70000"] {
+            let e = endpoint(bad).unwrap_err();
+            assert!(e.contains(&format!("`{bad}`")), "{e}");
+        }
+    }
+
+    /// A seal round-trips, and each mismatch is named: protocol first, then map, then run.
+    #[test]
+    fn a_seal_round_trips_and_names_what_differs() {
+        let ours = Seal {
+            version: PROTOCOL_VERSION,
+            run_id: 0xab,
+            map: "studio-2n2h".into(),
+        };
+        let sealed = seal(&ours, b"payload");
+        let (got, payload) = unseal(&sealed).unwrap();
+        assert_eq!((&got, payload), (&ours, &b"payload"[..]));
+        assert_eq!(got.mismatch(&ours), None);
+        let other_run = Seal {
+            run_id: 0xcd,
+            ..ours.clone()
+        };
+        assert_eq!(
+            other_run.mismatch(&ours).unwrap(),
+            "run 00000000000000cd (this one is 00000000000000ab)"
+        );
+        let other_map = Seal {
+            map: "maze-2n2h".into(),
+            ..other_run.clone()
+        };
+        assert!(
+            other_map
+                .mismatch(&ours)
+                .unwrap()
+                .starts_with("map maze-2n2h")
+        );
+        let other_build = Seal {
+            version: PROTOCOL_VERSION + 1,
+            ..other_map
+        };
+        assert!(
+            other_build
+                .mismatch(&ours)
+                .unwrap()
+                .starts_with("protocol version")
+        );
+        assert!(unseal(b"LSAx0000000000000").is_err());
+        assert!(unseal(&sealed[..10]).is_err());
+    }
+
+    /// A rollout travels up to its last step: its head and 3 stacks for a 3-step episode.
+    #[test]
+    fn a_rollout_travels_up_to_its_last_step() {
+        let mut r: Box<Rollout> = Box::new(unsafe { std::mem::zeroed() });
+        r.steps = 3;
+        let bytes = rollout_bytes(&r);
+        assert_eq!(bytes.len(), ROLLOUT_HEAD + 3 * STACK_BYTES);
+        assert_eq!(ROLLOUT_HEAD, 312);
+        assert!(check_len::<Rollout>(bytes, "rollout").is_ok());
+        assert!(check_len::<Rollout>(&bytes[..bytes.len() - 1], "rollout").is_err());
+        assert!(check_len::<EpisodeResult>(&[0; 3], "episode result").is_err());
+    }
+}

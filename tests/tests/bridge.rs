@@ -1,0 +1,195 @@
+//! Two "hosts" on one machine, joined only by zenoh over loopback: the learner host's daemon,
+//! learner and bridge on one iceoryx2 prefix, the actor host's bridge and actors on another
+//! (two prefixes share no memory). The learner reaches its budget on the remote rollouts alone;
+//! the actor host's bridge, killed with SIGKILL mid-run and started again, rejoins and the run
+//! goes on; a wrong map, a wrong run and an unreachable endpoint each end a joining bridge with
+//! one line.
+
+use std::net::TcpListener;
+use std::path::Path;
+use std::time::Duration;
+
+use proto::rows::LearnerRow;
+use tests::{Process, Scratch, run, unique_prefix, wait_for};
+
+const LONG: Duration = Duration::from_secs(240);
+const RUN_ID: &str = "00000000000b71d6";
+
+/// A port nothing listens on now.
+fn free_port() -> u16 {
+    TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+fn learner_rows(dir: &Path) -> Vec<LearnerRow> {
+    proto::rows::read(&dir.join("learner.csv")).unwrap_or_default()
+}
+
+/// The actor host's bridge with `extra` flags; its log at `log`.
+fn actor_bridge(port: u16, prefix: &str, extra: &[&str], log: &Path) -> Process {
+    let connect = format!("tcp/127.0.0.1:{port}");
+    let mut args = vec![
+        "actors",
+        "--connect",
+        &connect,
+        "--prefix",
+        prefix,
+        "--map",
+        "tiny-2n",
+        "--actors",
+        "2",
+    ];
+    args.extend(extra);
+    Process::start("bridge", &args, log)
+}
+
+#[test]
+fn actors_on_another_host_train_the_learner_through_zenoh() {
+    let scratch = Scratch::new("bridge");
+    let dir = scratch.path().join("run");
+    let dir_s = dir.to_str().unwrap();
+    let (here, there) = (unique_prefix("bridge-l"), unique_prefix("bridge-a"));
+    let port = free_port();
+    let listen = format!("tcp/127.0.0.1:{port}");
+    let log = |name: &str| scratch.path().join(format!("{name}.log"));
+    let common = [
+        "run",
+        "--run-dir",
+        dir_s,
+        "--prefix",
+        &here,
+        "--run-id",
+        RUN_ID,
+        "--map",
+        "tiny-2n",
+        "--method",
+        "gdan",
+    ];
+    let mut daemon_args = common.to_vec();
+    daemon_args.extend(["--warmup", "20", "--capacity", "500"]);
+    let _daemon = Process::start("storage-daemon", &daemon_args, &log("daemon"));
+    let mut learner_args = common.to_vec();
+    learner_args.extend(["--updates", "200", "--checkpoint-every", "1000"]);
+    let mut learner = Process::start("learner", &learner_args, &log("learner"));
+    let _learner_bridge = Process::start(
+        "bridge",
+        &[
+            "learner", "--listen", &listen, "--prefix", &here, "--run-id", RUN_ID, "--map",
+            "tiny-2n",
+        ],
+        &log("bridge-learner"),
+    );
+
+    // A wrong map, a wrong run and an endpoint nobody listens on: one line each, nothing joins.
+    for (map, run_id, port, expect) in [
+        (
+            "studio",
+            "0",
+            port,
+            "trains tiny-2n, this host was started for studio",
+        ),
+        (
+            "tiny-2n",
+            "00000000000000aa",
+            port,
+            "runs run 00000000000b71d6, not 00000000000000aa",
+        ),
+        (
+            "tiny-2n",
+            "0",
+            free_port(),
+            "no learner host answers at tcp/127.0.0.1:",
+        ),
+    ] {
+        let connect = format!("tcp/127.0.0.1:{port}");
+        let args = [
+            "actors",
+            "--connect",
+            &connect,
+            "--prefix",
+            &there,
+            "--map",
+            map,
+            "--run-id",
+            run_id,
+        ];
+        let out = run("bridge", &args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{expect}: {err}");
+        assert!(
+            err.contains(expect) && err.trim().lines().count() == 1,
+            "expected one line with `{expect}`: {err}"
+        );
+    }
+
+    let bridge = actor_bridge(port, &there, &[], &log("bridge-actors"));
+    let announce: serde_json::Value = wait_for("the learner host's answer", LONG, || {
+        bridge
+            .log()
+            .lines()
+            .find(|l| l.starts_with('{'))
+            .map(|l| serde_json::from_str(l).unwrap())
+    });
+    assert_eq!(announce["run_id"], RUN_ID);
+    assert_eq!(announce["map"], "tiny-2n");
+    let first = announce["first_actor_id"].as_u64().unwrap();
+    let actors: Vec<Process> = (0..2)
+        .map(|i| {
+            let id = (first + i).to_string();
+            Process::start(
+                "actor",
+                &[
+                    "run",
+                    "--prefix",
+                    &there,
+                    "--run-id",
+                    RUN_ID,
+                    "--map",
+                    "tiny-2n",
+                    "--actor-id",
+                    &id,
+                    "--method",
+                    "gdan",
+                ],
+                &log(&format!("actor{i}")),
+            )
+        })
+        .collect();
+
+    // Training on remote rollouts: then the actor host's bridge is killed and started again.
+    wait_for("50 updates", LONG, || {
+        learner_rows(&dir)
+            .last()
+            .filter(|r| r.updates >= 50)
+            .map(drop)
+    });
+    let mut bridge = bridge;
+    // SAFETY: kill(2) on our own child.
+    unsafe { libc::kill(bridge.pid() as i32, libc::SIGKILL) };
+    bridge
+        .wait_timeout(LONG)
+        .expect("the killed bridge is reaped");
+    let before = learner_rows(&dir).last().unwrap().updates;
+    let again = actor_bridge(port, &there, &["--run-id", RUN_ID], &log("bridge-again"));
+    let status = learner
+        .wait_timeout(LONG)
+        .expect("the learner reaches its budget");
+    assert!(status.success(), "{}", learner.log());
+    let rows = learner_rows(&dir);
+    let last = rows.last().unwrap();
+    assert!(last.updates >= 200 && last.updates > before, "{last:?}");
+    assert!(last.training_success >= 0.0);
+    assert!(
+        again
+            .log()
+            .contains("joined run 00000000000b71d6 on tiny-2n"),
+        "{}",
+        again.log()
+    );
+    let daemon_log = std::fs::read_to_string(log("daemon")).unwrap();
+    assert!(daemon_log.contains("warm-up done"), "{daemon_log}");
+    drop(actors);
+}
