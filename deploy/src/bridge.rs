@@ -224,8 +224,29 @@ pub struct Announce {
     pub run_id: String,
     /// Its map.
     pub map: String,
+    /// Its method (actors of NGU compute its bonus).
+    pub method: String,
+    /// Its seed (the actors' simulator streams).
+    pub seed: u64,
     /// The first of the actor ids reserved for the asking host.
     pub first_actor_id: u32,
+}
+
+/// What the learner host's side is told.
+#[derive(Debug, Clone)]
+pub struct LearnerSide {
+    /// Where to listen.
+    pub listen: String,
+    /// The run's iceoryx2 prefix.
+    pub prefix: String,
+    /// The run's method and seed, for joining hosts.
+    pub method: String,
+    /// The run's seed.
+    pub seed: u64,
+    /// Actors of the learner host itself: actor hosts get the ids after theirs.
+    pub local_actors: u32,
+    /// How the link is secured.
+    pub security: Security,
 }
 
 /// The bytes of a `#[repr(C)]` message.
@@ -331,16 +352,10 @@ fn node(prefix: &str) -> Result<(Node<ipc::Service>, ServiceNames)> {
     Ok((node, names))
 }
 
-/// The learner host's side, until SIGINT or SIGTERM: listens on `listen`; `local_actors` ids
-/// are the learner host's own.
-pub fn learner_side(
-    listen: &str,
-    prefix: &str,
-    ours: &Seal,
-    local_actors: u32,
-    security: &Security,
-) -> Result<()> {
-    let session = zenoh::open(config(Some(listen), None, security)?)
+/// The learner host's side, until SIGINT or SIGTERM.
+pub fn learner_side(side: &LearnerSide, ours: &Seal) -> Result<()> {
+    let (listen, prefix) = (side.listen.as_str(), side.prefix.as_str());
+    let session = zenoh::open(config(Some(listen), None, &side.security)?)
         .wait()
         .map_err(|e| anyhow!("cannot listen on {listen}: {e}"))?;
     let (node, names) = node(prefix)?;
@@ -404,7 +419,8 @@ pub fn learner_side(
         ours.run_id, ours.map
     );
 
-    let mut next_actor_id = local_actors;
+    let mut next_actor_id = side.local_actors;
+    let mut remote_actors = BTreeSet::new();
     let mut newest_weights: Option<Vec<u8>> = None;
     let mut traffic = Traffic::default();
     let mut refused = Refused::default();
@@ -446,10 +462,16 @@ pub fn learner_side(
             busy = true;
         }
         while let Ok(Some(query)) = q_run.try_recv() {
-            let asked: u32 = query
-                .parameters()
+            let params = query.parameters();
+            // A host of another map or run is told who this is, and reserves nothing.
+            let fits = params.get("map") == Some(ours.map.as_str())
+                && params.get("run").is_none_or(|r| {
+                    r == format!("{:016x}", ours.run_id) || r == format!("{:016x}", 0)
+                });
+            let asked: u32 = params
                 .get("actors")
                 .and_then(|n| n.parse().ok())
+                .filter(|_| fits)
                 .unwrap_or(0);
             if next_actor_id + asked > MAX_ACTORS as u32 {
                 let why = format!(
@@ -463,14 +485,18 @@ pub fn learner_side(
                 version: ours.version,
                 run_id: format!("{:016x}", ours.run_id),
                 map: ours.map.clone(),
+                method: side.method.clone(),
+                seed: side.seed,
                 first_actor_id: next_actor_id,
             };
             next_actor_id += asked;
-            info!(
-                "an actor host joins with {asked} actor(s), ids {} to {}",
-                announce.first_actor_id,
-                next_actor_id.saturating_sub(1)
-            );
+            if asked > 0 {
+                info!(
+                    "an actor host joins with {asked} actor(s), ids {} to {}",
+                    announce.first_actor_id,
+                    next_actor_id - 1
+                );
+            }
             query
                 .reply(KEY_RUN, serde_json::to_vec(&announce)?)
                 .wait()
@@ -507,6 +533,14 @@ pub fn learner_side(
                             // Every one of these payloads starts with its version and actor id.
                             let id = u32::from_le_bytes(payload[4..8].try_into().expect("4"));
                             traffic.actors.insert(id);
+                            if remote_actors.insert(id) {
+                                info!(
+                                    "remote actor {id} is sending; {} remote actor(s) so far, \
+                                     {} on this host",
+                                    remote_actors.len(),
+                                    side.local_actors
+                                );
+                            }
                         }
                     }
                 }
@@ -538,19 +572,27 @@ pub fn learner_side(
             break;
         }
     }
+    session.close().wait().map_err(zerr("close"))?;
     info!("bridge stopped");
     Ok(())
 }
 
-/// Asks the learner host at `connect` who it is, reserving `actors` actor ids; one line when
+/// Asks the learner host at `connect` who it is, reserving `actors` actor ids if it trains
+/// `map` (and runs `run_id`, unless 0); one line when
 /// nobody answers in [`PROBE_TIMEOUT`] (the session may still be connecting: the question is
 /// asked again every second until then), or the answer is refused.
-pub fn probe(session: &zenoh::Session, connect: &str, actors: u32) -> Result<Announce> {
+pub fn probe(
+    session: &zenoh::Session,
+    connect: &str,
+    (actors, map, run_id): (u32, MapName, u64),
+) -> Result<Announce> {
     let started = Instant::now();
     while started.elapsed() < PROBE_TIMEOUT {
         let asked = Instant::now();
         let replies = session
-            .get(format!("{KEY_RUN}?actors={actors}"))
+            .get(format!(
+                "{KEY_RUN}?actors={actors};map={map};run={run_id:016x}"
+            ))
             .timeout(Duration::from_secs(1))
             .wait()
             .map_err(|e| anyhow!("cannot ask the learner host at {connect}: {e}"))?;
@@ -600,7 +642,11 @@ pub fn join(side: &ActorSide) -> Result<(zenoh::Session, Announce)> {
     let session = zenoh::open(config(None, Some(&side.connect), &side.security)?)
         .wait()
         .map_err(|e| anyhow!("cannot open a session to {}: {e}", side.connect))?;
-    let announce = probe(&session, &side.connect, side.actors)?;
+    let announce = probe(
+        &session,
+        &side.connect,
+        (side.actors, side.map, side.run_id),
+    )?;
     if announce.version != PROTOCOL_VERSION {
         bail!(
             "the learner host at {} speaks protocol version {}, this build {PROTOCOL_VERSION}: \
@@ -839,6 +885,7 @@ pub fn actor_side(side: &ActorSide, session: &zenoh::Session, ours: &Seal) -> Re
             break;
         }
     }
+    session.close().wait().map_err(zerr("close"))?;
     info!("bridge stopped");
     Ok(())
 }

@@ -4,7 +4,7 @@ use std::io::IsTerminal;
 use std::process::ExitCode;
 
 use clap::{Args, Parser, Subcommand};
-use deploy::bridge::{self, ActorSide, Seal, Security};
+use deploy::bridge::{self, ActorSide, LearnerSide, Seal, Security};
 use proto::{MapName, PROTOCOL_VERSION};
 
 /// Carries a run's messages between this host's iceoryx2 services and other hosts over zenoh.
@@ -40,6 +40,12 @@ struct LearnerArgs {
     /// The run's map.
     #[arg(long)]
     map: MapName,
+    /// The run's method (joining hosts' actors act by it).
+    #[arg(long, default_value = "lsa")]
+    method: String,
+    /// The run's seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
     /// Actors of this host: actor hosts get the ids after theirs.
     #[arg(long, default_value_t = 0)]
     local_actors: u32,
@@ -86,18 +92,26 @@ fn run(command: Command) -> anyhow::Result<()> {
     match command {
         Command::Learner(a) => {
             proto::ServiceNames::new(&a.prefix)?;
-            let security = Security {
-                tls_certificate: a.tls_certificate,
-                tls_private_key: a.tls_private_key,
-                users_file: a.users_file,
-                ..Security::default()
+            proto::methods::check_method(&a.method).map_err(anyhow::Error::msg)?;
+            let side = LearnerSide {
+                listen: a.listen,
+                prefix: a.prefix,
+                method: a.method,
+                seed: a.seed,
+                local_actors: a.local_actors,
+                security: Security {
+                    tls_certificate: a.tls_certificate,
+                    tls_private_key: a.tls_private_key,
+                    users_file: a.users_file,
+                    ..Security::default()
+                },
             };
             let ours = Seal {
                 version: PROTOCOL_VERSION,
                 run_id: a.run_id,
                 map: a.map.as_str().to_string(),
             };
-            bridge::learner_side(&a.listen, &a.prefix, &ours, a.local_actors, &security)
+            bridge::learner_side(&side, &ours)
         }
         Command::Actors(a) => {
             proto::ServiceNames::new(&a.prefix)?;

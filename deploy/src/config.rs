@@ -93,6 +93,16 @@ pub struct Flags {
     /// built the binaries; with --bin-dir, DIR/learner is taken).
     #[arg(long)]
     pub cuda_learner: Option<PathBuf>,
+    /// Take actors of other hosts into this run: listen for their bridges at this zenoh
+    /// endpoint (tcp/ADDR:PORT, tls/ADDR:PORT, or a port on 127.0.0.1). --actors 0 then trains
+    /// on remote actors only. The port must only be reachable from trusted hosts.
+    #[arg(long, value_parser = crate::bridge::endpoint)]
+    pub listen: Option<String>,
+    /// Be an actor host: start only actors and a bridge, joined to the run of the learner host
+    /// at this endpoint (its run.sh started with --listen). The map must be the learner
+    /// host's; the run's id, method and seed come from it.
+    #[arg(long, value_parser = crate::bridge::endpoint)]
+    pub connect: Option<String>,
 }
 
 /// Every effective setting of a run, checked.
@@ -145,6 +155,8 @@ pub struct RunConfig {
     pub run_id: String,
     /// What `--resume` changed against the run's last part, in words (for the log).
     pub changes: Vec<String>,
+    /// Where this run listens for actor hosts (`--listen`), if it does.
+    pub listen: Option<String>,
 }
 
 /// Turns `45s`, `30m` or `2h` into a duration.
@@ -283,8 +295,16 @@ impl RunConfig {
             cores as u32,
             &mut changes,
         );
-        if !(1..=64).contains(&actors) {
-            return Err(format!("--actors must be between 1 and 64 (got {actors})"));
+        let least = u32::from(flags.listen.is_none());
+        if !(least..=64).contains(&actors) {
+            return Err(format!(
+                "--actors must be between {least} and 64 (got {actors}){}",
+                if least == 1 {
+                    "; 0 only with --listen, for a run of remote actors"
+                } else {
+                    ""
+                }
+            ));
         }
         let envs = may_change(
             "envs",
@@ -374,6 +394,7 @@ impl RunConfig {
             prefix,
             eval_episodes,
             dashboard: (!flags.no_dashboard).then_some(flags.dashboard_port),
+            listen: flags.listen,
             bin_dir: flags.bin_dir,
             learner_bin,
             run_id: r
@@ -456,6 +477,29 @@ impl RunConfig {
         ]
         .map(str::to_string)
         .to_vec()
+    }
+
+    /// The learner host's bridge's arguments, when the run listens for actor hosts.
+    pub fn bridge_args(&self) -> Option<Vec<String>> {
+        let listen = self.listen.as_ref()?;
+        let mut a = vec![
+            "learner".to_string(),
+            "--listen".to_string(),
+            listen.clone(),
+        ];
+        a.extend(
+            [
+                ("--prefix", self.prefix.clone()),
+                ("--run-id", self.run_id.clone()),
+                ("--map", self.map.as_str().to_string()),
+                ("--method", self.method.clone()),
+                ("--seed", self.seed.to_string()),
+                ("--local-actors", self.actors.to_string()),
+            ]
+            .into_iter()
+            .flat_map(|(k, v)| [k.to_string(), v]),
+        );
+        Some(a)
     }
 
     /// The evaluator's arguments: every checkpoint, `watch` for new ones as they appear.

@@ -13,6 +13,7 @@ pub mod children;
 pub mod config;
 pub mod dashboard;
 pub mod lock;
+pub mod remote;
 
 use std::path::Path;
 use std::sync::Arc;
@@ -61,7 +62,7 @@ const EVENTS_EVERY: Duration = Duration::from_secs(10);
 /// Restarts of the learner or the daemon after which the run is given up.
 const MAX_RESTARTS: u32 = 5;
 
-fn say(line: &str) {
+pub(crate) fn say(line: &str) {
     println!("[run] {line}");
 }
 
@@ -284,6 +285,8 @@ struct Run<'a> {
     learner: Child,
     actors: Vec<Child>,
     evaluator: Child,
+    /// With `--listen`: the bridge to actor hosts.
+    bridge: Option<Child>,
 }
 
 impl Run<'_> {
@@ -324,9 +327,23 @@ impl Run<'_> {
         )?)
     }
 
+    /// The bridge to actor hosts, with `--listen`.
+    fn start_bridge(config: &RunConfig) -> Result<Option<Child>> {
+        let Some(args) = config.bridge_args() else {
+            return Ok(None);
+        };
+        Ok(Some(Child::start(
+            "bridge",
+            &config.bin_dir.join("bridge"),
+            &args,
+            &[],
+        )?))
+    }
+
     fn start(config: &RunConfig) -> Result<Run<'_>> {
         Ok(Run {
             config,
+            bridge: Run::start_bridge(config)?,
             daemon: Run::start_daemon(config)?,
             learner: Run::start_learner(config, config.resume)?,
             actors: (0..config.actors)
@@ -434,6 +451,13 @@ impl Run<'_> {
                 ));
                 self.evaluator = Run::start_evaluator(config)?;
             }
+            if let Some(status) = self.bridge.as_mut().and_then(Child::exited) {
+                say(&format!(
+                    "the bridge to actor hosts exited with {}; restarting it",
+                    describe(status)
+                ));
+                self.bridge = Run::start_bridge(config)?;
+            }
             for (i, actor) in self.actors.iter_mut().enumerate() {
                 if let Some(status) = actor.exited() {
                     say(&format!(
@@ -460,6 +484,9 @@ impl Run<'_> {
         }
         for actor in &mut self.actors {
             actor.stop(Duration::from_secs(20));
+        }
+        if let Some(bridge) = &mut self.bridge {
+            bridge.stop(Duration::from_secs(20));
         }
         self.learner.stop(Duration::from_secs(120));
         self.daemon.stop(Duration::from_secs(120));

@@ -14,6 +14,32 @@ fn fail(why: &str) -> ExitCode {
     ExitCode::from(2)
 }
 
+/// `--connect`: only actors and a bridge, joined to the learner host's run.
+fn actor_host(flags: &Flags, cores: usize) -> ExitCode {
+    let host = match deploy::remote::ActorHost::from_flags(flags, cores, std::process::id()) {
+        Ok(h) => h,
+        Err(why) => return fail(&why),
+    };
+    let announce = match host.join() {
+        Ok(a) => a,
+        Err(e) => return fail(&format!("{e:#}")),
+    };
+    let stop = match deploy::stop_flag() {
+        Ok(s) => s,
+        Err(e) => return fail(&format!("{e:#}")),
+    };
+    if let Err(e) = deploy::claim_shared_memory(&host.prefix) {
+        return fail(&format!("{e:#}"));
+    }
+    match deploy::remote::run(&host, &announce, &stop) {
+        Ok(ending) => ExitCode::from(ending.exit_code()),
+        Err(e) => {
+            eprintln!("run.sh: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
 fn main() -> ExitCode {
     let flags = match Flags::try_parse() {
         Ok(f) => f,
@@ -27,6 +53,9 @@ fn main() -> ExitCode {
         }
     };
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    if flags.connect.is_some() {
+        return actor_host(&flags, cores);
+    }
     let recorded = match (&flags.run_dir, flags.resume) {
         (Some(dir), true) => {
             if !dir.is_dir() {

@@ -174,9 +174,16 @@ fn actors_on_another_host_train_the_learner_through_zenoh() {
         .expect("the killed bridge is reaped");
     let before = learner_rows(&dir).last().unwrap().updates;
     let again = actor_bridge(port, &there, &["--run-id", RUN_ID], &log("bridge-again"));
-    let status = learner
-        .wait_timeout(LONG)
-        .expect("the learner reaches its budget");
+    let status = learner.wait_timeout(LONG).unwrap_or_else(|| {
+        let logs: Vec<String> = ["bridge-learner", "bridge-actors", "bridge-again", "actor0"]
+            .iter()
+            .map(|n| std::fs::read_to_string(log(n)).unwrap_or_default())
+            .collect();
+        panic!(
+            "the learner did not reach its budget:\n{}",
+            logs.join("\n----\n")
+        )
+    });
     assert!(status.success(), "{}", learner.log());
     let rows = learner_rows(&dir);
     let last = rows.last().unwrap();
@@ -192,4 +199,119 @@ fn actors_on_another_host_train_the_learner_through_zenoh() {
     let daemon_log = std::fs::read_to_string(log("daemon")).unwrap();
     assert!(daemon_log.contains("warm-up done"), "{daemon_log}");
     drop(actors);
+}
+
+/// The same through `deploy/run.sh`, as a user runs it: the learner host with `--actors 0
+/// --listen`, the actor host with `--actors 2 --connect`. The learner host's run reaches its
+/// budget on remote rollouts only and its bridge counts the remote actors; the actor host
+/// stops cleanly on SIGTERM. An actor host of another map, or given a learner host's flag, is
+/// one line and starts nothing.
+#[test]
+fn two_run_sh_as_two_hosts() {
+    let scratch = Scratch::new("bridge-run-sh");
+    let dir = scratch.path().join("run");
+    let bin = tests::bin_dir();
+    let port = free_port();
+    let listen = format!("tcp/127.0.0.1:{port}");
+    let (here, there) = (unique_prefix("hosts-l"), unique_prefix("hosts-a"));
+    let script = tests::run_script_path();
+    let learner_host = Process::start_program(
+        Path::new("bash"),
+        &[
+            script.to_str().unwrap(),
+            "--bin-dir",
+            &bin,
+            "--run-dir",
+            dir.to_str().unwrap(),
+            "--prefix",
+            &here,
+            "--map",
+            "tiny-2n",
+            "--method",
+            "gdan",
+            "--actors",
+            "0",
+            "--listen",
+            &listen,
+            "--updates",
+            "150",
+            "--warmup",
+            "20",
+            "--capacity",
+            "500",
+            "--checkpoint-every",
+            "1000",
+            "--eval-episodes",
+            "10",
+            "--no-dashboard",
+        ],
+        &scratch.path().join("learner-host.log"),
+    );
+    wait_for("the learner host to listen", LONG, || {
+        learner_host
+            .log()
+            .contains("[bridge]")
+            .then_some(())
+            .filter(|()| learner_host.log().contains("listening on tcp/127.0.0.1"))
+    });
+    for (extra, expect) in [
+        (
+            &["--map", "studio"][..],
+            "trains tiny-2n, this host was started for studio",
+        ),
+        (
+            &["--map", "tiny-2n", "--updates", "5"][..],
+            "--updates belongs to the learner host",
+        ),
+    ] {
+        let mut args = vec!["--bin-dir", &bin, "--connect", &listen, "--prefix", &there];
+        args.extend(extra);
+        let out = tests::run_script(&args);
+        tests::assert_one_line_error(&out, 2, expect, expect);
+    }
+    let mut actor_host = Process::start_program(
+        Path::new("bash"),
+        &[
+            script.to_str().unwrap(),
+            "--bin-dir",
+            &bin,
+            "--map",
+            "tiny-2n",
+            "--actors",
+            "2",
+            "--connect",
+            &listen,
+            "--prefix",
+            &there,
+        ],
+        &scratch.path().join("actor-host.log"),
+    );
+    let mut learner_host = learner_host;
+    let status = learner_host
+        .wait_timeout(LONG)
+        .expect("the learner host finishes");
+    let log = learner_host.log();
+    assert!(status.success(), "{log}\n{}", actor_host.log());
+    assert!(log.contains("update budget reached"), "{log}");
+    assert!(
+        log.lines()
+            .any(|l| l.starts_with("[bridge]")
+                && l.contains("2 remote actor(s) so far, 0 on this host")),
+        "{log}"
+    );
+    let rows = learner_rows(&dir);
+    assert!(rows.last().unwrap().updates >= 150, "{rows:?}");
+    let hosts = actor_host.log();
+    assert!(
+        hosts.contains("[run] actor host of run") && hosts.contains("(gdan on tiny-2n)"),
+        "{hosts}"
+    );
+    assert!(
+        hosts.contains("[actor 0]") && hosts.contains("[actor 1]"),
+        "{hosts}"
+    );
+    // SAFETY: kill(2) on our own child.
+    unsafe { libc::kill(actor_host.pid() as i32, libc::SIGTERM) };
+    let stopped = actor_host.wait_timeout(LONG).expect("the actor host stops");
+    assert_eq!(stopped.code(), Some(130), "{}", actor_host.log());
 }
