@@ -190,9 +190,11 @@ fn the_learner_trains_on_rollouts_publishes_what_it_holds_and_resumes() {
     assert!(!out.status.success() && err.contains("--resume"), "{err}");
     assert_eq!(err.trim().lines().count(), 1, "{err}");
 
-    // A learner.csv of the version before `entropy_per_step` gains the column, empty in its
-    // rows, when the run is resumed.
-    let old_header = proto::rows::header::<LearnerRow>().replace("entropy_per_step,", "");
+    // A learner.csv of the version before `entropy_per_step` (and NGU's columns) gains the
+    // columns, empty in its rows, when the run is resumed.
+    let old_header = proto::rows::header::<LearnerRow>()
+        .replace("entropy_per_step,", "")
+        .replace(",intrinsic_reward,loss_inverse,loss_rnd", "");
     let old_row = "1.0,6,6,7,1.0,20.0,1.0,1.0,1.0,3.0,,10.0,0.5,1,0.0,0.0,50.0";
     std::fs::write(
         dir.join("learner.csv"),
@@ -217,7 +219,7 @@ fn the_learner_trains_on_rollouts_publishes_what_it_holds_and_resumes() {
     assert_eq!(lines[0], proto::rows::header::<LearnerRow>());
     assert_eq!(
         lines[1],
-        "1.0,6,6,7,1.0,20.0,1.0,1.0,1.0,3.0,,,10.0,0.5,1,0.0,0.0,50.0"
+        "1.0,6,6,7,1.0,20.0,1.0,1.0,1.0,3.0,,,10.0,0.5,1,0.0,0.0,50.0,,,"
     );
 
     drop(actor);
@@ -419,8 +421,11 @@ fn bench_reports_each_measurement_on_each_thread_count() {
                 "combined update",
                 "A3C update (T=20)",
                 "SupCon update (80)",
+                "A3C + NGU update (T=20)",
                 "inference step, batch 1",
-                "inference step, batch 20"
+                "inference step, batch 20",
+                "NGU bonus pass, batch 1",
+                "NGU bonus pass, batch 20"
             ]
         );
         for m in measurements {
