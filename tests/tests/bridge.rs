@@ -7,6 +7,7 @@
 
 use std::net::TcpListener;
 use std::path::Path;
+use std::process::Command;
 use std::time::Duration;
 
 use proto::rows::LearnerRow;
@@ -203,8 +204,9 @@ fn actors_on_another_host_train_the_learner_through_zenoh() {
 
 /// The same through `deploy/run.sh`, as a user runs it: the learner host with `--actors 0
 /// --listen`, the actor host with `--actors 2 --connect`. The learner host's run reaches its
-/// budget on remote rollouts only and its bridge counts the remote actors; the actor host
-/// stops cleanly on SIGTERM. An actor host of another map, or given a learner host's flag, is
+/// budget on remote rollouts only (the actor host's bridge killed with SIGKILL on the way and
+/// restarted by its supervisor) and its bridge counts the remote actors; the actor host stops
+/// cleanly on SIGTERM. An actor host of another map, or given a learner host's flag, is
 /// one line and starts nothing.
 #[test]
 fn two_run_sh_as_two_hosts() {
@@ -234,7 +236,7 @@ fn two_run_sh_as_two_hosts() {
             "--listen",
             &listen,
             "--updates",
-            "150",
+            "400",
             "--warmup",
             "20",
             "--capacity",
@@ -286,6 +288,26 @@ fn two_run_sh_as_two_hosts() {
         ],
         &scratch.path().join("actor-host.log"),
     );
+    // Once the remote actors train the learner, the actor host's bridge is killed with SIGKILL:
+    // its supervisor starts it again and the run goes on to its budget.
+    wait_for("remote updates", LONG, || {
+        learner_rows(&dir)
+            .last()
+            .filter(|r| r.updates >= 100)
+            .map(drop)
+    });
+    let pattern = format!("bridge actors --connect {listen} --prefix {there}");
+    let killed = Command::new("pkill")
+        .args(["-KILL", "-f", &pattern])
+        .status()
+        .unwrap();
+    assert!(killed.success(), "no bridge of the actor host to kill");
+    wait_for("the bridge's restart", LONG, || {
+        actor_host
+            .log()
+            .contains("[run] the bridge exited with")
+            .then_some(())
+    });
     let mut learner_host = learner_host;
     let status = learner_host
         .wait_timeout(LONG)
@@ -300,7 +322,7 @@ fn two_run_sh_as_two_hosts() {
         "{log}"
     );
     let rows = learner_rows(&dir);
-    assert!(rows.last().unwrap().updates >= 150, "{rows:?}");
+    assert!(rows.last().unwrap().updates >= 400, "{rows:?}");
     let hosts = actor_host.log();
     assert!(
         hosts.contains("[run] actor host of run") && hosts.contains("(gdan on tiny-2n)"),
