@@ -58,6 +58,8 @@ pub const PROBE_TIMEOUT: Duration = Duration::from_secs(10);
 /// Between two progress lines.
 const REPORT_EVERY: Duration = Duration::from_secs(10);
 const MAGIC: &[u8; 4] = b"LSAb";
+/// How the learner host's refusal of a probe begins.
+const REFUSAL: &str = "the run has room for";
 
 /// `E` as a zenoh endpoint: `tcp/HOST:PORT` or `tls/HOST:PORT` as given, a bare port on
 /// 127.0.0.1 (`7447` → `tcp/127.0.0.1:7447`); anything else is refused.
@@ -375,14 +377,6 @@ pub fn learner_side(side: &LearnerSide, ours: &Seal) -> Result<()> {
         .publisher_builder()
         .create()
         .map_err(|e| port("episode-result", &e))?;
-    let weights = proto::weights::open_service(&node, &names)?
-        .subscriber_builder()
-        .create()
-        .map_err(|e| port("weights", &e))?;
-    let querying = proto::querying::open_service(&node, &names)?
-        .subscriber_builder()
-        .create()
-        .map_err(|e| port("querying", &e))?;
     let z_rollouts = session
         .declare_subscriber(KEY_ROLLOUT)
         .with(FifoChannel::new(2))
@@ -398,118 +392,27 @@ pub fn learner_side(side: &LearnerSide, ours: &Seal) -> Result<()> {
         .with(FifoChannel::new(64))
         .wait()
         .map_err(zerr("episode-result subscriber"))?;
-    let latest = |key: &'static str| {
-        session
-            .declare_publisher(key)
-            .congestion_control(CongestionControl::Drop)
-            .wait()
-    };
-    let z_weights = latest(KEY_WEIGHTS).map_err(zerr("weights publisher"))?;
-    let z_querying = latest(KEY_QUERYING).map_err(zerr("querying publisher"))?;
-    let q_run = session
-        .declare_queryable(KEY_RUN)
-        .wait()
-        .map_err(zerr("run queryable"))?;
-    let q_weights = session
-        .declare_queryable(KEY_WEIGHTS)
-        .wait()
-        .map_err(zerr("weights queryable"))?;
     info!(
         "listening on {listen} for actor hosts of run {:016x} on {}",
         ours.run_id, ours.map
     );
 
-    let mut next_actor_id = side.local_actors;
     let mut remote_actors = BTreeSet::new();
-    let mut newest_weights: Option<Vec<u8>> = None;
+    // Weights, the distribution and probes never wait behind a full rollout queue.
+    let latest_thread = {
+        let (session, side, ours) = (session.clone(), side.clone(), ours.clone());
+        std::thread::Builder::new()
+            .name("latest".into())
+            .spawn(move || serve_latest(&session, &side, &ours))?
+    };
     let mut traffic = Traffic::default();
     let mut refused = Refused::default();
     let mut since = Instant::now();
     loop {
-        if node.wait(Duration::ZERO).is_err() {
+        if node.wait(Duration::ZERO).is_err() || latest_thread.is_finished() {
             break;
         }
         let mut busy = false;
-        while let Some(sample) = weights
-            .receive()
-            .map_err(|e| anyhow!("cannot read the weights: {e:?}"))?
-        {
-            let header = sample.user_header();
-            let mut payload = bytes_of(header).to_vec();
-            payload.extend(sample.payload().iter().flat_map(|v| v.to_le_bytes()));
-            let sealed = seal(ours, &payload);
-            z_weights
-                .put(sealed.clone())
-                .wait()
-                .map_err(zerr("weights put"))?;
-            if newest_weights.is_none() {
-                info!(
-                    "the learner's weights (version {}, {} values) go to the actor hosts",
-                    header.weights_version, header.n_params
-                );
-            }
-            newest_weights = Some(sealed);
-            busy = true;
-        }
-        while let Some(sample) = querying
-            .receive()
-            .map_err(|e| anyhow!("cannot read the querying distribution: {e:?}"))?
-        {
-            z_querying
-                .put(seal(ours, bytes_of(sample.payload())))
-                .wait()
-                .map_err(zerr("querying put"))?;
-            busy = true;
-        }
-        while let Ok(Some(query)) = q_run.try_recv() {
-            let params = query.parameters();
-            // A host of another map or run is told who this is, and reserves nothing.
-            let fits = params.get("map") == Some(ours.map.as_str())
-                && params.get("run").is_none_or(|r| {
-                    r == format!("{:016x}", ours.run_id) || r == format!("{:016x}", 0)
-                });
-            let asked: u32 = params
-                .get("actors")
-                .and_then(|n| n.parse().ok())
-                .filter(|_| fits)
-                .unwrap_or(0);
-            if next_actor_id + asked > MAX_ACTORS as u32 {
-                let why = format!(
-                    "the run has room for {} more actors, not {asked} ({MAX_ACTORS} at most)",
-                    MAX_ACTORS as u32 - next_actor_id
-                );
-                let _ = query.reply_err(why).wait();
-                continue;
-            }
-            let announce = Announce {
-                version: ours.version,
-                run_id: format!("{:016x}", ours.run_id),
-                map: ours.map.clone(),
-                method: side.method.clone(),
-                seed: side.seed,
-                first_actor_id: next_actor_id,
-            };
-            next_actor_id += asked;
-            if asked > 0 {
-                info!(
-                    "an actor host joins with {asked} actor(s), ids {} to {}",
-                    announce.first_actor_id,
-                    next_actor_id - 1
-                );
-            }
-            query
-                .reply(KEY_RUN, serde_json::to_vec(&announce)?)
-                .wait()
-                .map_err(zerr("run reply"))?;
-        }
-        while let Ok(Some(query)) = q_weights.try_recv() {
-            if let Some(w) = &newest_weights {
-                query
-                    .reply(KEY_WEIGHTS, w.clone())
-                    .wait()
-                    .map_err(zerr("weights reply"))?;
-            }
-        }
         macro_rules! forward {
             ($sub:expr, $what:literal, $ty:ty, $service:expr, $publisher:expr) => {
                 while let Ok(Some(sample)) = $sub.try_recv() {
@@ -572,9 +475,136 @@ pub fn learner_side(side: &LearnerSide, ours: &Seal) -> Result<()> {
             break;
         }
     }
+    match latest_thread.join() {
+        Ok(result) => result?,
+        Err(_) => bail!("the bridge's weights thread panicked"),
+    }
     session.close().wait().map_err(zerr("close"))?;
     info!("bridge stopped");
     Ok(())
+}
+
+/// The learner host's latest-value side, on a thread of its own until SIGINT or SIGTERM: the
+/// learner's weights and the daemon's distribution to zenoh, the answers to probes, and the
+/// newest weights for a host that asks.
+fn serve_latest(session: &zenoh::Session, side: &LearnerSide, ours: &Seal) -> Result<()> {
+    let (node, names) = node(&side.prefix)?;
+    let port = |what: &str, e: &dyn std::fmt::Debug| anyhow!("cannot open the {what} port: {e:?}");
+    let weights = proto::weights::open_service(&node, &names)?
+        .subscriber_builder()
+        .create()
+        .map_err(|e| port("weights", &e))?;
+    let querying = proto::querying::open_service(&node, &names)?
+        .subscriber_builder()
+        .create()
+        .map_err(|e| port("querying", &e))?;
+    let latest = |key: &'static str| {
+        session
+            .declare_publisher(key)
+            .congestion_control(CongestionControl::Drop)
+            .wait()
+    };
+    let z_weights = latest(KEY_WEIGHTS).map_err(zerr("weights publisher"))?;
+    let z_querying = latest(KEY_QUERYING).map_err(zerr("querying publisher"))?;
+    let q_run = session
+        .declare_queryable(KEY_RUN)
+        .wait()
+        .map_err(zerr("run queryable"))?;
+    let q_weights = session
+        .declare_queryable(KEY_WEIGHTS)
+        .wait()
+        .map_err(zerr("weights queryable"))?;
+    let mut next_actor_id = side.local_actors;
+    let mut newest_weights: Option<Vec<u8>> = None;
+    loop {
+        if node.wait(Duration::ZERO).is_err() {
+            return Ok(());
+        }
+        let mut busy = false;
+        while let Some(sample) = weights
+            .receive()
+            .map_err(|e| anyhow!("cannot read the weights: {e:?}"))?
+        {
+            let header = sample.user_header();
+            let mut payload = bytes_of(header).to_vec();
+            payload.extend(sample.payload().iter().flat_map(|v| v.to_le_bytes()));
+            let sealed = seal(ours, &payload);
+            z_weights
+                .put(sealed.clone())
+                .wait()
+                .map_err(zerr("weights put"))?;
+            if newest_weights.is_none() {
+                info!(
+                    "the learner's weights (version {}, {} values) go to the actor hosts",
+                    header.weights_version, header.n_params
+                );
+            }
+            newest_weights = Some(sealed);
+            busy = true;
+        }
+        while let Some(sample) = querying
+            .receive()
+            .map_err(|e| anyhow!("cannot read the querying distribution: {e:?}"))?
+        {
+            z_querying
+                .put(seal(ours, bytes_of(sample.payload())))
+                .wait()
+                .map_err(zerr("querying put"))?;
+            busy = true;
+        }
+        while let Ok(Some(query)) = q_run.try_recv() {
+            let params = query.parameters();
+            // A host of another map or run is told who this is, and reserves nothing.
+            let fits = params.get("map") == Some(ours.map.as_str())
+                && params.get("run").is_none_or(|r| {
+                    r == format!("{:016x}", ours.run_id) || r == format!("{:016x}", 0)
+                });
+            let asked: u32 = params
+                .get("actors")
+                .and_then(|n| n.parse().ok())
+                .filter(|_| fits)
+                .unwrap_or(0);
+            if next_actor_id + asked > MAX_ACTORS as u32 {
+                let why = format!(
+                    "{REFUSAL} {} more actors, not {asked} ({MAX_ACTORS} at most)",
+                    MAX_ACTORS as u32 - next_actor_id
+                );
+                let _ = query.reply_err(why).wait();
+                continue;
+            }
+            let announce = Announce {
+                version: ours.version,
+                run_id: format!("{:016x}", ours.run_id),
+                map: ours.map.clone(),
+                method: side.method.clone(),
+                seed: side.seed,
+                first_actor_id: next_actor_id,
+            };
+            next_actor_id += asked;
+            if asked > 0 {
+                info!(
+                    "an actor host joins with {asked} actor(s), ids {} to {}",
+                    announce.first_actor_id,
+                    next_actor_id - 1
+                );
+            }
+            query
+                .reply(KEY_RUN, serde_json::to_vec(&announce)?)
+                .wait()
+                .map_err(zerr("run reply"))?;
+        }
+        while let Ok(Some(query)) = q_weights.try_recv() {
+            if let Some(w) = &newest_weights {
+                query
+                    .reply(KEY_WEIGHTS, w.clone())
+                    .wait()
+                    .map_err(zerr("weights reply"))?;
+            }
+        }
+        if !busy && node.wait(Duration::from_millis(1)).is_err() {
+            return Ok(());
+        }
+    }
 }
 
 /// Asks the learner host at `connect` who it is, reserving `actors` actor ids if it trains
@@ -597,17 +627,21 @@ pub fn probe(
             .wait()
             .map_err(|e| anyhow!("cannot ask the learner host at {connect}: {e}"))?;
         if let Ok(reply) = replies.recv() {
-            return match reply.into_result() {
+            match reply.into_result() {
                 Ok(sample) => {
-                    serde_json::from_slice(&sample.payload().to_bytes()).with_context(|| {
-                        format!("the learner host at {connect} answered in another format")
-                    })
+                    return serde_json::from_slice(&sample.payload().to_bytes()).with_context(
+                        || format!("the learner host at {connect} answered in another format"),
+                    );
                 }
-                Err(e) => bail!(
-                    "the learner host at {connect} refused: {}",
-                    String::from_utf8_lossy(&e.payload().to_bytes())
-                ),
-            };
+                Err(e) => {
+                    // A refusal is the learner host's own words; anything else (zenoh's
+                    // timeout of a busy host) is asked again.
+                    let why = String::from_utf8_lossy(&e.payload().to_bytes()).into_owned();
+                    if why.starts_with(REFUSAL) {
+                        bail!("the learner host at {connect} refused: {why}");
+                    }
+                }
+            }
         }
         // No route yet answers at once: wait out the second before asking again.
         std::thread::sleep(Duration::from_secs(1).saturating_sub(asked.elapsed()));
