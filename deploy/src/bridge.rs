@@ -267,9 +267,9 @@ fn rollout_bytes(r: &Rollout) -> &[u8] {
     &bytes_of(r)[..ROLLOUT_HEAD + steps * STACK_BYTES]
 }
 
-/// Checks that `bytes` are a whole `T` (`exact`) or a rollout's head and whole steps.
-fn check_len<T>(bytes: &[u8], what: &str) -> Result<(), String> {
-    let fits = if what == "rollout" {
+/// Checks that `bytes` are a whole `T`, or for a rollout its head and whole steps.
+fn check_len<T: 'static>(bytes: &[u8], what: &str) -> Result<(), String> {
+    let fits = if std::any::TypeId::of::<T>() == std::any::TypeId::of::<Rollout>() {
         bytes.len() >= ROLLOUT_HEAD
             && (bytes.len() - ROLLOUT_HEAD).is_multiple_of(STACK_BYTES)
             && bytes.len() <= size_of::<T>()
@@ -281,6 +281,26 @@ fn check_len<T>(bytes: &[u8], what: &str) -> Result<(), String> {
     } else {
         Err(format!("a {what} of {} bytes", bytes.len()))
     }
+}
+
+/// The payload of a message sealed for this run (`ours`); the reason when it is not.
+fn ours_only<'a>(bytes: &'a [u8], ours: &Seal) -> Result<&'a [u8], String> {
+    let (seal, payload) = unseal(bytes)?;
+    match seal.mismatch(ours) {
+        Some(why) => Err(why),
+        None => Ok(payload),
+    }
+}
+
+/// [`ours_only`], the payload checked by [`check_len`] as a `T`.
+fn payload_of<'a, T: 'static>(
+    bytes: &'a [u8],
+    ours: &Seal,
+    what: &str,
+) -> Result<&'a [u8], String> {
+    let payload = ours_only(bytes, ours)?;
+    check_len::<T>(payload, what)?;
+    Ok(payload)
 }
 
 type Pub<T> = iceoryx2::port::publisher::Publisher<ipc::Service, T, ()>;
@@ -418,11 +438,7 @@ pub fn learner_side(side: &LearnerSide, ours: &Seal) -> Result<()> {
                 while let Ok(Some(sample)) = $sub.try_recv() {
                     busy = true;
                     let bytes = sample.payload().to_bytes();
-                    let checked = unseal(&bytes).and_then(|(s, payload)| match s.mismatch(ours) {
-                        Some(why) => Err(why),
-                        None => check_len::<$ty>(payload, $what).map(|()| payload),
-                    });
-                    match checked {
+                    match payload_of::<$ty>(&bytes, ours, $what) {
                         Err(why) => {
                             traffic.refused += 1;
                             refused.say($what, &why);
@@ -811,7 +827,7 @@ pub fn actor_side(side: &ActorSide, session: &zenoh::Session, ours: &Seal) -> Re
         }
         let mut busy = !incoming.is_empty();
         for bytes in incoming {
-            match unseal(&bytes).and_then(|(s, p)| s.mismatch(ours).map_or(Ok(p), Err)) {
+            match ours_only(&bytes, ours) {
                 Err(why) => refused.say("weights message", &why),
                 Ok(payload) => {
                     let header_len = size_of::<WeightsHeader>();
@@ -864,11 +880,7 @@ pub fn actor_side(side: &ActorSide, session: &zenoh::Session, ours: &Seal) -> Re
         while let Ok(Some(sample)) = z_querying.try_recv() {
             busy = true;
             let bytes = sample.payload().to_bytes();
-            let checked = unseal(&bytes).and_then(|(s, p)| match s.mismatch(ours) {
-                Some(why) => Err(why),
-                None => check_len::<QueryingDistribution>(p, "querying distribution").map(|()| p),
-            });
-            match checked {
+            match payload_of::<QueryingDistribution>(&bytes, ours, "querying distribution") {
                 Err(why) => refused.say("querying distribution", &why),
                 Ok(payload) => {
                     if !publish_bytes(&node, &querying_service, &querying, payload)? {

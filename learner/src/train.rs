@@ -330,11 +330,17 @@ mod tests {
             .gradients(&[batch.episode()], Some(&batch.supcon()))
             .unwrap();
         assert!(stats.supcon.is_some());
-        for ((name, _), grad) in trainer.policy.params().iter().zip(&grads) {
-            let grad = grad
-                .as_ref()
-                .unwrap_or_else(|| panic!("{name} has no gradient"));
+        assert_every_gradient_nonzero(&trainer, &grads);
+    }
+
+    /// Every parameter of `trainer` has a gradient in `grads` whose absolute values sum to a
+    /// positive, finite number.
+    fn assert_every_gradient_nonzero(trainer: &Trainer, grads: &[Option<Tensor>]) {
+        assert_eq!(grads.len(), trainer.params().len());
+        for ((name, _), grad) in trainer.params().iter().zip(grads) {
             let abs_sum = grad
+                .as_ref()
+                .unwrap_or_else(|| panic!("{name} has no gradient"))
                 .abs()
                 .unwrap()
                 .sum_all()
@@ -480,20 +486,8 @@ mod tests {
         let batch = Batch::new();
         let (grads, stats) = trainer.gradients(&[batch.episode()], None).unwrap();
         assert!(stats.supcon.is_none() && stats.inverse.is_some() && stats.rnd.is_some());
-        assert_eq!(grads.len(), trainer.params().len());
         assert!(trainer.params().len() > trainer.policy.params().len());
-        for ((name, _), grad) in trainer.params().iter().zip(&grads) {
-            let sum = grad
-                .as_ref()
-                .unwrap_or_else(|| panic!("{name} has no gradient"))
-                .abs()
-                .unwrap()
-                .sum_all()
-                .unwrap()
-                .to_scalar::<f32>()
-                .unwrap();
-            assert!(sum > 0.0 && sum.is_finite(), "{name}: |grad| sums to {sum}");
-        }
+        assert_every_gradient_nonzero(&trainer, &grads);
         let fixed = |t: &Trainer| {
             let nets = &t.ngu.as_ref().unwrap().nets;
             let n = nets

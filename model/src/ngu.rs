@@ -201,35 +201,18 @@ impl Ngu {
         self.all().map(|(_, t)| t.elem_count()).sum()
     }
 
-    fn all(&self) -> impl Iterator<Item = &(String, Tensor)> {
+    fn all(&self) -> impl Iterator<Item = &(String, Tensor)> + Clone {
         self.trained.iter().chain(&self.fixed)
     }
 
     /// Trained, then fixed values, flat.
     pub fn export_flat(&self) -> Result<Vec<f32>> {
-        let mut flat = Vec::with_capacity(self.n_values());
-        for (_, t) in self.all() {
-            flat.extend(t.flatten_all()?.to_vec1::<f32>()?);
-        }
-        Ok(flat)
+        crate::tensor_ops::export_flat(self.all().map(|(_, t)| t))
     }
 
     /// Overwrites every value, in place, from [`Ngu::export_flat`]'s layout.
     pub fn import_flat(&self, flat: &[f32]) -> Result<()> {
-        if flat.len() != self.n_values() {
-            candle_core::bail!(
-                "NGU weights have {} values, the networks have {}",
-                flat.len(),
-                self.n_values()
-            );
-        }
-        let mut offset = 0;
-        for (_, t) in self.all() {
-            let n = t.elem_count();
-            crate::tensor_ops::overwrite(t, &flat[offset..offset + n])?;
-            offset += n;
-        }
-        Ok(())
+        crate::tensor_ops::import_flat(self.all().map(|(_, t)| t), flat, "NGU weights")
     }
 
     /// Sets the frame normalisation: per-value mean and standard deviation of the newest

@@ -259,29 +259,12 @@ impl Policy {
 
     /// All parameters as one flat vector, in [`Policy::params`] order.
     pub fn export_flat(&self) -> Result<Vec<f32>> {
-        let mut flat = Vec::with_capacity(self.n_params());
-        for (_, t) in &self.params {
-            flat.extend(t.flatten_all()?.to_vec1::<f32>()?);
-        }
-        Ok(flat)
+        crate::tensor_ops::export_flat(self.params.iter().map(|(_, t)| t))
     }
 
     /// Overwrites all parameters, in place, from a flat vector in [`Policy::params`] order.
     pub fn import_flat(&self, flat: &[f32]) -> Result<()> {
-        if flat.len() != self.n_params() {
-            candle_core::bail!(
-                "flat weights have {} values, the network has {}",
-                flat.len(),
-                self.n_params()
-            );
-        }
-        let mut offset = 0;
-        for (_, t) in &self.params {
-            let n = t.elem_count();
-            crate::tensor_ops::overwrite(t, &flat[offset..offset + n])?;
-            offset += n;
-        }
-        Ok(())
+        crate::tensor_ops::import_flat(self.params.iter().map(|(_, t)| t), flat, "flat weights")
     }
 
     /// The feature extractor: `[N, 16, 42, 42]` `u8` stacks → `[N, features]`.
