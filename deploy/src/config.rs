@@ -10,6 +10,8 @@ use clap::Parser;
 use proto::MapName;
 use proto::manifest::RunManifest;
 
+use crate::bridge::Security;
+
 /// One L-SA training run: the storage daemon, the learner, N actors and an evaluator on a fresh
 /// iceoryx2 prefix, every line of their logs on stdout with the process named.
 #[derive(Parser, Debug, Clone, Default)]
@@ -103,6 +105,26 @@ pub struct Flags {
     /// host's; the run's id, method and seed come from it.
     #[arg(long, value_parser = crate::bridge::endpoint)]
     pub connect: Option<String>,
+    /// Learner host, with --listen tls/ADDR:PORT: its certificate (PEM).
+    #[arg(long)]
+    pub tls_certificate: Option<String>,
+    /// Learner host, with --listen tls/ADDR:PORT: its certificate's private key (PEM).
+    #[arg(long)]
+    pub tls_private_key: Option<String>,
+    /// Learner host: admit only actor hosts with a user and password among this file's
+    /// `user:password` lines.
+    #[arg(long)]
+    pub users_file: Option<String>,
+    /// Actor host, with --connect tls/HOST:PORT: the authority that signed the learner host's
+    /// certificate (PEM; without it, the system's roots).
+    #[arg(long)]
+    pub tls_root_ca: Option<String>,
+    /// Actor host: the user name to join as (the learner host has --users-file).
+    #[arg(long)]
+    pub user: Option<String>,
+    /// Actor host: a file holding the password of --user.
+    #[arg(long)]
+    pub password_file: Option<String>,
 }
 
 /// Every effective setting of a run, checked.
@@ -157,6 +179,8 @@ pub struct RunConfig {
     pub changes: Vec<String>,
     /// Where this run listens for actor hosts (`--listen`), if it does.
     pub listen: Option<String>,
+    /// How the bridge at `listen` secures its link.
+    pub security: Security,
 }
 
 /// Turns `45s`, `30m` or `2h` into a duration.
@@ -306,6 +330,34 @@ impl RunConfig {
                 }
             ));
         }
+        let actor_host = [
+            ("--tls-root-ca", flags.tls_root_ca.is_some()),
+            ("--user", flags.user.is_some()),
+            ("--password-file", flags.password_file.is_some()),
+        ];
+        if let Some((flag, _)) = actor_host.iter().find(|(_, given)| *given) {
+            return Err(format!(
+                "{flag} belongs to an actor host (--connect); the learner host has \
+                 --tls-certificate, --tls-private-key and --users-file"
+            ));
+        }
+        let security = Security {
+            tls_certificate: flags.tls_certificate.clone(),
+            tls_private_key: flags.tls_private_key.clone(),
+            users_file: flags.users_file.clone(),
+            ..Security::default()
+        };
+        match &flags.listen {
+            Some(listen) => security.check(listen, true)?,
+            None if security != Security::default() => {
+                return Err(
+                    "--tls-certificate, --tls-private-key and --users-file secure \
+                            --listen: give it too"
+                        .to_string(),
+                );
+            }
+            None => {}
+        }
         let envs = may_change(
             "envs",
             flags.envs,
@@ -395,6 +447,7 @@ impl RunConfig {
             eval_episodes,
             dashboard: (!flags.no_dashboard).then_some(flags.dashboard_port),
             listen: flags.listen,
+            security,
             bin_dir: flags.bin_dir,
             learner_bin,
             run_id: r
@@ -421,7 +474,8 @@ impl RunConfig {
         a
     }
 
-    /// The learner's arguments; `resume` adds `--resume`.
+    /// The learner's arguments; `resume` adds `--resume`, a run that listens for actor hosts
+    /// `--local-actors` (its progress line counts this host's actors and theirs).
     pub fn learner_args(&self, resume: bool) -> Vec<String> {
         let mut a = self.common("run");
         a.extend(
@@ -438,6 +492,9 @@ impl RunConfig {
         );
         if resume {
             a.push("--resume".to_string());
+        }
+        if self.listen.is_some() {
+            a.extend(["--local-actors".to_string(), self.actors.to_string()]);
         }
         a
     }
@@ -499,6 +556,7 @@ impl RunConfig {
             .into_iter()
             .flat_map(|(k, v)| [k.to_string(), v]),
         );
+        a.extend(self.security.flags());
         Some(a)
     }
 
@@ -714,6 +772,30 @@ mod tests {
         assert_eq!(
             c.eval_args(true).join(" "),
             "eval --run-dir d --all --episodes 500 --watch"
+        );
+        assert_eq!(c.bridge_args(), None);
+        let c = fresh(&["--run-dir", "d", "--prefix", "p", "--actors", "0"]);
+        assert!(c.unwrap_err().contains("0 only with --listen"));
+        let c = fresh(&[
+            "--run-dir",
+            "d",
+            "--prefix",
+            "p",
+            "--actors",
+            "2",
+            "--listen",
+            "7447",
+        ])
+        .unwrap();
+        assert!(
+            c.learner_args(false)
+                .join(" ")
+                .ends_with("--local-actors 2")
+        );
+        assert_eq!(
+            c.bridge_args().unwrap().join(" "),
+            "learner --listen tcp/127.0.0.1:7447 --prefix p --run-id 00000000000000ab --map \
+             studio-2n2h --method lsa --seed 1 --local-actors 2"
         );
     }
 }

@@ -94,6 +94,10 @@ struct RunArgs {
     /// Where the training maths runs: `cpu`, or `cuda` (GPU 0; a build from `deploy/cuda.sh build`)
     #[arg(long, default_value = "cpu")]
     device: DeviceKind,
+    /// With actor hosts: the actor ids below this are this host's, the others came through
+    /// the bridge; the progress line counts both.
+    #[arg(long)]
+    local_actors: Option<u32>,
 }
 
 /// `off`, or a positive finite number.
@@ -130,6 +134,7 @@ fn learner_options(args: RunArgs) -> Result<(LearnerOptions, bool), String> {
             seed: args.seed,
             resume: args.resume,
             device: args.device,
+            local_actors: args.local_actors,
         },
         args.check,
     ))

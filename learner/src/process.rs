@@ -7,6 +7,7 @@
 //! are counted in episodes (SPEC §4). Checkpoints are written every `checkpoint_every`
 //! updates, at the budget and on SIGINT/SIGTERM; `learner.csv` gets a row every 5 s.
 
+use std::collections::BTreeSet;
 use std::fs::File;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
@@ -69,6 +70,9 @@ pub struct LearnerOptions {
     pub resume: bool,
     /// Where the training maths runs.
     pub device: DeviceKind,
+    /// With actor hosts (`run.sh --listen`): the ids below this are this host's actors, the
+    /// others came through the bridge. The progress line counts both.
+    pub local_actors: Option<u32>,
 }
 
 const REPORT_EVERY: Duration = Duration::from_secs(5);
@@ -188,6 +192,7 @@ struct Copied {
     intrinsic: f64,
     behaviour_version: u64,
     success: bool,
+    actor_id: u32,
 }
 
 /// Copies a rollout of this build and run out (with `ngu`, adding β times its intrinsic
@@ -244,6 +249,7 @@ fn copy_rollout(
         intrinsic: intrinsic.iter().map(|&v| f64::from(v)).sum(),
         behaviour_version: r.behaviour_version,
         success: Outcome::from_code(r.outcome) == Some(Outcome::Success),
+        actor_id: r.actor_id,
     })
 }
 
@@ -260,6 +266,8 @@ struct Interval {
     successes: u64,
     update_s: f64,
     intrinsic: f64,
+    /// The actors whose episodes were trained on.
+    actors: BTreeSet<u32>,
 }
 
 fn write_checkpoint(
@@ -523,6 +531,7 @@ pub fn run(options: LearnerOptions) -> Result<Stopped> {
             interval.successes += u64::from(c.success);
             interval.steps += c.actions.len() as u64;
             interval.intrinsic += c.intrinsic;
+            interval.actors.insert(c.actor_id);
         }
         counters.weights_version += 1;
         // On the CPU every update is broadcast. A GPU learner can step far more often than
@@ -558,6 +567,7 @@ pub fn run(options: LearnerOptions) -> Result<Stopped> {
                 &counters,
                 &interval,
                 since.elapsed().as_secs_f64(),
+                options.local_actors,
             )?;
             interval = Interval::default();
             since = Instant::now();
@@ -569,6 +579,7 @@ pub fn run(options: LearnerOptions) -> Result<Stopped> {
             &counters,
             &interval,
             since.elapsed().as_secs_f64(),
+            options.local_actors,
         )?;
     }
     if counters.updates != last_checkpoint || list_checkpoints(&options.run_dir)?.is_empty() {
@@ -585,7 +596,25 @@ pub fn run(options: LearnerOptions) -> Result<Stopped> {
     Ok(stopped)
 }
 
-fn report(csv: &mut CsvFile, c: &Counters, i: &Interval, seconds: f64) -> Result<()> {
+/// The actors an interval trained on, in words: with actor hosts, how many are this host's
+/// (ids below `local`) and how many came through the bridge.
+fn actors_text(actors: &BTreeSet<u32>, local: Option<u32>) -> String {
+    match local {
+        None => format!("{} actors", actors.len()),
+        Some(local) => {
+            let here = actors.range(..local).count();
+            format!("{here} local + {} remote actors", actors.len() - here)
+        }
+    }
+}
+
+fn report(
+    csv: &mut CsvFile,
+    c: &Counters,
+    i: &Interval,
+    seconds: f64,
+    local_actors: Option<u32>,
+) -> Result<()> {
     let steps = i.supcon_steps.max(1) as f64;
     let n = i.updates.max(1) as f64;
     let supcon = (i.supcon > 0).then(|| i.stats.supcon.unwrap_or(0.0) / i.supcon as f64);
@@ -630,7 +659,7 @@ fn report(csv: &mut CsvFile, c: &Counters, i: &Interval, seconds: f64) -> Result
     info!(
         "{} updates · {:.1} updates/s · {:.0} env steps/s · loss {:.3} (supcon {}{}) · entropy \
          {:.3} nats/step · grad norm {:.2} · policy lag {:.1} (max {}) · training success \
-         {:.1}% · {:.1} ms/update",
+         {:.1}% · {:.1} ms/update · {}",
         c.updates,
         i.updates as f64 / seconds,
         i.steps as f64 / seconds,
@@ -643,6 +672,26 @@ fn report(csv: &mut CsvFile, c: &Counters, i: &Interval, seconds: f64) -> Result
         i.lag_max,
         100.0 * i.successes as f64 / n,
         1e3 * i.update_s / steps,
+        actors_text(&i.actors, local_actors),
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_progress_line_counts_local_and_remote_actors() {
+        let actors: BTreeSet<u32> = [0, 1, 2, 5, 7].into_iter().collect();
+        assert_eq!(actors_text(&actors, None), "5 actors");
+        // Ids 0 and 1 are this host's; 2, 5 and 7 came through the bridge.
+        assert_eq!(actors_text(&actors, Some(2)), "2 local + 3 remote actors");
+        // A run of remote actors only.
+        assert_eq!(actors_text(&actors, Some(0)), "0 local + 5 remote actors");
+        assert_eq!(
+            actors_text(&BTreeSet::new(), Some(3)),
+            "0 local + 0 remote actors"
+        );
+    }
 }
