@@ -83,20 +83,82 @@ pub fn endpoint(text: &str) -> Result<String, String> {
 }
 
 /// How a session secures its link (all optional; see the README's "Actors on other hosts").
-#[derive(Debug, Clone, Default)]
+/// Paths are as given: the bridge reads them when it opens its session.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct Security {
-    /// TLS: the certificate authority that signed the learner host's certificate.
+    /// TLS, actor host: the certificate authority that signed the learner host's certificate
+    /// (PEM; without it, the system's roots).
     pub tls_root_ca: Option<String>,
-    /// TLS, learner host: its certificate and private key.
+    /// TLS, learner host: its certificate (PEM).
     pub tls_certificate: Option<String>,
-    /// TLS, learner host: its private key.
+    /// TLS, learner host: its private key (PEM).
     pub tls_private_key: Option<String>,
-    /// User/password: an actor host's user name.
+    /// User/password, actor host: its user name.
     pub user: Option<String>,
-    /// User/password: an actor host's password.
-    pub password: Option<String>,
+    /// User/password, actor host: a file holding its password.
+    pub password_file: Option<String>,
     /// User/password, learner host: a file of `user:password` lines it accepts.
     pub users_file: Option<String>,
+}
+
+impl Security {
+    /// The bridge's flags for the settings given, in the order of the fields.
+    pub fn flags(&self) -> Vec<String> {
+        [
+            ("--tls-root-ca", &self.tls_root_ca),
+            ("--tls-certificate", &self.tls_certificate),
+            ("--tls-private-key", &self.tls_private_key),
+            ("--user", &self.user),
+            ("--password-file", &self.password_file),
+            ("--users-file", &self.users_file),
+        ]
+        .into_iter()
+        .filter_map(|(flag, v)| v.as_ref().map(|v| [flag.to_string(), v.clone()]))
+        .flatten()
+        .collect()
+    }
+
+    /// One line naming what does not fit: a file that cannot be read, a certificate without
+    /// its key or a user without a password, or TLS settings beside a `tcp/` `endpoint`
+    /// (`listens`: the learner host's) or a `tls/` one without them.
+    pub fn check(&self, endpoint: &str, listens: bool) -> Result<(), String> {
+        let files = [
+            ("--tls-root-ca", &self.tls_root_ca),
+            ("--tls-certificate", &self.tls_certificate),
+            ("--tls-private-key", &self.tls_private_key),
+            ("--password-file", &self.password_file),
+            ("--users-file", &self.users_file),
+        ];
+        for (flag, file) in files {
+            if let Some(file) = file {
+                std::fs::File::open(file).map_err(|e| format!("{flag} {file}: {e}"))?;
+            }
+        }
+        if self.tls_certificate.is_some() != self.tls_private_key.is_some() {
+            return Err("--tls-certificate and --tls-private-key go together".to_string());
+        }
+        if self.user.is_some() != self.password_file.is_some() {
+            return Err("--user and --password-file go together".to_string());
+        }
+        let tls = endpoint.starts_with("tls/");
+        let settings = if listens {
+            self.tls_certificate.is_some()
+        } else {
+            self.tls_root_ca.is_some()
+        };
+        match (tls, settings, listens) {
+            (true, false, true) => Err(format!(
+                "--listen {endpoint} needs --tls-certificate and --tls-private-key"
+            )),
+            (false, true, true) => Err(format!(
+                "--tls-certificate is for a tls/ endpoint, not --listen {endpoint}"
+            )),
+            (false, true, false) => Err(format!(
+                "--tls-root-ca is for a tls/ endpoint, not --connect {endpoint}"
+            )),
+            _ => Ok(()),
+        }
+    }
 }
 
 /// The zenoh configuration of one side: peer mode, no scouting, listening on `listen` (only)
@@ -118,6 +180,15 @@ fn config(
     set("listen/endpoints", list(listen)?)?;
     set("connect/endpoints", list(connect)?)?;
     let quoted = |v: &str| serde_json::to_string(v).expect("a string");
+    let password = match &security.password_file {
+        Some(file) => Some(
+            std::fs::read_to_string(file)
+                .with_context(|| format!("cannot read the password file {file}"))?
+                .trim()
+                .to_string(),
+        ),
+        None => None,
+    };
     for (key, value) in [
         (
             "transport/link/tls/root_ca_certificate",
@@ -132,7 +203,7 @@ fn config(
             &security.tls_private_key,
         ),
         ("transport/auth/usrpwd/user", &security.user),
-        ("transport/auth/usrpwd/password", &security.password),
+        ("transport/auth/usrpwd/password", &password),
         (
             "transport/auth/usrpwd/dictionary_file",
             &security.users_file,
@@ -623,15 +694,16 @@ fn serve_latest(session: &zenoh::Session, side: &LearnerSide, ours: &Seal) -> Re
     }
 }
 
-/// Asks the learner host at `connect` who it is, reserving `actors` actor ids if it trains
+/// Asks the learner host at `side.connect` who it is, reserving `actors` actor ids if it trains
 /// `map` (and runs `run_id`, unless 0); one line when
 /// nobody answers in [`PROBE_TIMEOUT`] (the session may still be connecting: the question is
 /// asked again every second until then), or the answer is refused.
-pub fn probe(
+fn probe(
     session: &zenoh::Session,
-    connect: &str,
+    side: &ActorSide,
     (actors, map, run_id): (u32, MapName, u64),
 ) -> Result<Announce> {
+    let connect = side.connect.as_str();
     let started = Instant::now();
     while started.elapsed() < PROBE_TIMEOUT {
         let asked = Instant::now();
@@ -662,9 +734,20 @@ pub fn probe(
         // No route yet answers at once: wait out the second before asking again.
         std::thread::sleep(Duration::from_secs(1).saturating_sub(asked.elapsed()));
     }
+    // A refused handshake looks the same from here as nobody listening: name what could be.
+    let tls = if connect.starts_with("tls/") {
+        ", its certificate signed by --tls-root-ca (or a system root)"
+    } else {
+        ", its --listen tcp/ as here (not tls/)"
+    };
+    let user = if side.security.user.is_some() {
+        ", and --user with its password in its --users-file"
+    } else {
+        ", and no --users-file there"
+    };
     bail!(
         "no learner host answers at {connect} (within {} s): is its run.sh started with \
-         --listen there, and the port reachable?",
+         --listen there, the port reachable{tls}{user}?",
         PROBE_TIMEOUT.as_secs()
     )
 }
@@ -692,11 +775,7 @@ pub fn join(side: &ActorSide) -> Result<(zenoh::Session, Announce)> {
     let session = zenoh::open(config(None, Some(&side.connect), &side.security)?)
         .wait()
         .map_err(|e| anyhow!("cannot open a session to {}: {e}", side.connect))?;
-    let announce = probe(
-        &session,
-        &side.connect,
-        (side.actors, side.map, side.run_id),
-    )?;
+    let announce = probe(&session, side, (side.actors, side.map, side.run_id))?;
     if announce.version != PROTOCOL_VERSION {
         bail!(
             "the learner host at {} speaks protocol version {}, this build {PROTOCOL_VERSION}: \
@@ -949,6 +1028,86 @@ mod tests {
             let e = endpoint(bad).unwrap_err();
             assert!(e.contains(&format!("`{bad}`")), "{e}");
         }
+    }
+
+    /// The security settings become the bridge's flags and the zenoh keys, and each misfit is
+    /// one line: TLS settings beside a tcp/ endpoint, a tls/ listener without its certificate,
+    /// half a pair, a file that is not there.
+    #[test]
+    fn security_settings_are_checked_and_reach_zenoh() {
+        let dir = std::env::temp_dir().join(format!("lsa-security-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = |name: &str, text: &str| {
+            let path = dir.join(name);
+            std::fs::write(&path, text).unwrap();
+            path.to_str().unwrap().to_string()
+        };
+        let (cert, key, users) = (file("c.pem", "c"), file("k.pem", "k"), file("u", "a:b\n"));
+        let learner = Security {
+            tls_certificate: Some(cert.clone()),
+            tls_private_key: Some(key.clone()),
+            users_file: Some(users.clone()),
+            ..Security::default()
+        };
+        assert_eq!(learner.check("tls/0.0.0.0:7447", true), Ok(()));
+        assert_eq!(
+            learner.flags(),
+            [
+                "--tls-certificate",
+                &cert,
+                "--tls-private-key",
+                &key,
+                "--users-file",
+                &users
+            ]
+        );
+        let e = learner.check("tcp/0.0.0.0:7447", true).unwrap_err();
+        assert!(e.contains("not --listen tcp/0.0.0.0:7447"), "{e}");
+        let e = Security::default()
+            .check("tls/0.0.0.0:7447", true)
+            .unwrap_err();
+        assert!(
+            e.contains("needs --tls-certificate and --tls-private-key"),
+            "{e}"
+        );
+        let half = Security {
+            tls_private_key: None,
+            ..learner.clone()
+        };
+        assert!(
+            half.check("tls/h:1", true)
+                .unwrap_err()
+                .contains("go together")
+        );
+        let gone = Security {
+            users_file: Some(dir.join("none").to_str().unwrap().to_string()),
+            ..learner.clone()
+        };
+        let e = gone.check("tls/h:1", true).unwrap_err();
+        assert!(e.starts_with("--users-file ") && e.contains("none"), "{e}");
+
+        let password = file("p", "  s3cret\n");
+        let actor = Security {
+            tls_root_ca: Some(cert.clone()),
+            user: Some("host-b".into()),
+            password_file: Some(password.clone()),
+            ..Security::default()
+        };
+        assert_eq!(actor.check("tls/h:1", false), Ok(()));
+        let e = actor.check("tcp/h:1", false).unwrap_err();
+        assert!(e.contains("--tls-root-ca is for a tls/ endpoint"), "{e}");
+        // Without a root CA the system's roots are used: a tls/ endpoint is fine.
+        assert_eq!(Security::default().check("tls/h:1", false), Ok(()));
+        let c = config(None, Some("tls/h:1"), &actor).unwrap();
+        let get = |key: &str| c.get_json(key).unwrap();
+        assert_eq!(get("transport/auth/usrpwd/user"), "\"host-b\"");
+        // The password file's surrounding whitespace is not part of the password.
+        assert_eq!(get("transport/auth/usrpwd/password"), "\"s3cret\"");
+        assert_eq!(
+            get("transport/link/tls/root_ca_certificate"),
+            serde_json::to_string(&cert).unwrap()
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     /// A seal round-trips, and each mismatch is named: protocol first, then map, then run.

@@ -93,18 +93,22 @@ fn run(command: Command) -> anyhow::Result<()> {
         Command::Learner(a) => {
             proto::ServiceNames::new(&a.prefix)?;
             proto::methods::check_method(&a.method).map_err(anyhow::Error::msg)?;
+            let security = Security {
+                tls_certificate: a.tls_certificate,
+                tls_private_key: a.tls_private_key,
+                users_file: a.users_file,
+                ..Security::default()
+            };
+            security
+                .check(&a.listen, true)
+                .map_err(anyhow::Error::msg)?;
             let side = LearnerSide {
                 listen: a.listen,
                 prefix: a.prefix,
                 method: a.method,
                 seed: a.seed,
                 local_actors: a.local_actors,
-                security: Security {
-                    tls_certificate: a.tls_certificate,
-                    tls_private_key: a.tls_private_key,
-                    users_file: a.users_file,
-                    ..Security::default()
-                },
+                security,
             };
             let ours = Seal {
                 version: PROTOCOL_VERSION,
@@ -115,27 +119,22 @@ fn run(command: Command) -> anyhow::Result<()> {
         }
         Command::Actors(a) => {
             proto::ServiceNames::new(&a.prefix)?;
-            let password = match &a.password_file {
-                Some(file) => Some(
-                    std::fs::read_to_string(file)
-                        .map_err(|e| anyhow::anyhow!("cannot read the password file {file}: {e}"))?
-                        .trim()
-                        .to_string(),
-                ),
-                None => None,
+            let security = Security {
+                tls_root_ca: a.tls_root_ca,
+                user: a.user,
+                password_file: a.password_file,
+                ..Security::default()
             };
+            security
+                .check(&a.connect, false)
+                .map_err(anyhow::Error::msg)?;
             let side = ActorSide {
                 connect: a.connect,
                 prefix: a.prefix,
                 map: a.map,
                 run_id: a.run_id,
                 actors: a.actors,
-                security: Security {
-                    tls_root_ca: a.tls_root_ca,
-                    user: a.user,
-                    password,
-                    ..Security::default()
-                },
+                security,
             };
             let (session, announce) = bridge::join(&side)?;
             println!("{}", serde_json::to_string(&announce)?);
@@ -163,9 +162,13 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    // zenoh's own lines from warnings up (but its note that gossip is off, which is on purpose),
-    // the bridge's from info.
-    let filter = "warn,deploy=info,zenoh::net::routing::hat::peer=error";
+    // zenoh's own lines from warnings up, the bridge's from info; but not zenoh's notes that
+    // gossip is off (on purpose) and that no peer came yet, nor its lines on each refused
+    // handshake (a TLS or user/password refusal, retried every few seconds: the actor host
+    // says once what may be wrong, and "increase the system open file limit" is not it).
+    let filter = "warn,deploy=info,zenoh::net::routing::hat::peer=error,\
+                  zenoh::net::runtime::orchestrator=error,zenoh_link_tls=error,\
+                  zenoh_transport::unicast::establishment=off";
     tracing_subscriber::fmt()
         .with_env_filter(tracing_subscriber::EnvFilter::new(filter))
         .with_target(false)

@@ -30,6 +30,8 @@ pub struct ActorHost {
     pub prefix: String,
     /// Where the binaries are.
     pub bin_dir: std::path::PathBuf,
+    /// How the bridge secures its link to the learner host.
+    pub security: Security,
 }
 
 impl ActorHost {
@@ -53,6 +55,9 @@ impl ActorHost {
             ("--resume", flags.resume),
             ("--eval-episodes", flags.eval_episodes.is_some()),
             ("--listen", flags.listen.is_some()),
+            ("--tls-certificate", flags.tls_certificate.is_some()),
+            ("--tls-private-key", flags.tls_private_key.is_some()),
+            ("--users-file", flags.users_file.is_some()),
         ];
         if let Some((flag, _)) = learners.iter().find(|(_, given)| *given) {
             return Err(format!(
@@ -87,6 +92,13 @@ impl ActorHost {
             .clone()
             .unwrap_or_else(|| format!("remote-{pid}"));
         proto::ServiceNames::new(&prefix).map_err(|e| e.to_string())?;
+        let security = Security {
+            tls_root_ca: flags.tls_root_ca.clone(),
+            user: flags.user.clone(),
+            password_file: flags.password_file.clone(),
+            ..Security::default()
+        };
+        security.check(&connect, false)?;
         Ok(ActorHost {
             connect,
             map,
@@ -94,6 +106,7 @@ impl ActorHost {
             envs,
             prefix,
             bin_dir: flags.bin_dir.clone(),
+            security,
         })
     }
 
@@ -104,7 +117,7 @@ impl ActorHost {
             map: self.map,
             run_id,
             actors,
-            security: Security::default(),
+            security: self.security.clone(),
         }
     }
 
@@ -116,7 +129,7 @@ impl ActorHost {
     }
 
     fn bridge_args(&self, announce: &Announce) -> Vec<String> {
-        [
+        let mut a: Vec<String> = [
             "actors",
             "--connect",
             &self.connect,
@@ -130,7 +143,9 @@ impl ActorHost {
             "0",
         ]
         .map(str::to_string)
-        .to_vec()
+        .to_vec();
+        a.extend(self.security.flags());
+        a
     }
 
     fn actor_args(&self, announce: &Announce, i: u32) -> Vec<String> {

@@ -321,6 +321,12 @@ fn two_run_sh_as_two_hosts() {
                 && l.contains("2 remote actor(s) so far, 0 on this host")),
         "{log}"
     );
+    assert!(
+        log.lines().any(|l| l.starts_with("[learner]")
+            && l.contains("updates/s")
+            && l.ends_with("0 local + 2 remote actors")),
+        "{log}"
+    );
     let rows = learner_rows(&dir);
     assert!(rows.last().unwrap().updates >= 400, "{rows:?}");
     let hosts = actor_host.log();
@@ -336,4 +342,351 @@ fn two_run_sh_as_two_hosts() {
     unsafe { libc::kill(actor_host.pid() as i32, libc::SIGTERM) };
     let stopped = actor_host.wait_timeout(LONG).expect("the actor host stops");
     assert_eq!(stopped.code(), Some(130), "{}", actor_host.log());
+}
+
+/// `deploy/run.sh` with `args`, run by `program` (bash, or `ip netns exec NS bash`).
+fn start_script(program: &[&str], args: &[&str], log: &Path) -> Process {
+    let script = tests::run_script_path();
+    let mut all = program[1..].to_vec();
+    all.push(script.to_str().unwrap());
+    all.extend(args);
+    Process::start_program(Path::new(program[0]), &all, log)
+}
+
+/// A learner host's `run.sh` (gdan on tiny-2n, no local actors, listening at `listen`, up to
+/// `updates`) with `extra` flags, run by `program`.
+fn learner_host(
+    program: &[&str],
+    (dir, prefix, listen, updates): (&Path, &str, &str, &str),
+    extra: &[&str],
+    log: &Path,
+) -> Process {
+    let bin = tests::bin_dir();
+    let mut args = vec![
+        "--bin-dir",
+        &bin,
+        "--run-dir",
+        dir.to_str().unwrap(),
+        "--prefix",
+        prefix,
+        "--map",
+        "tiny-2n",
+        "--method",
+        "gdan",
+        "--actors",
+        "0",
+        "--listen",
+        listen,
+        "--updates",
+        updates,
+        "--warmup",
+        "20",
+        "--capacity",
+        "500",
+        "--checkpoint-every",
+        "1000",
+        "--eval-episodes",
+        "10",
+        "--no-dashboard",
+    ];
+    args.extend(extra);
+    start_script(program, &args, log)
+}
+
+/// An actor host's `run.sh` args: 2 actors on tiny-2n joined to `connect`, with `extra`.
+fn actor_host_args<'a>(
+    bin: &'a str,
+    connect: &'a str,
+    prefix: &'a str,
+    extra: &[&'a str],
+) -> Vec<&'a str> {
+    let mut args = vec![
+        "--bin-dir",
+        bin,
+        "--map",
+        "tiny-2n",
+        "--actors",
+        "2",
+        "--connect",
+        connect,
+        "--prefix",
+        prefix,
+    ];
+    args.extend(extra);
+    args
+}
+
+fn fixture(name: &str) -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("fixtures/tls")
+        .join(name)
+        .to_str()
+        .unwrap()
+        .to_string()
+}
+
+/// Both hosts' run.sh over TLS with user/password authentication (the test certificates of
+/// tests/fixtures/tls): the learner host reaches its budget on the remote rollouts. An actor
+/// host with a wrong password, or without the authority that signed the learner host's
+/// certificate, is refused with one line; so is a learner host with TLS flags but a tcp/
+/// endpoint, or a certificate file that is not there.
+#[test]
+fn hosts_join_over_tls_with_a_password() {
+    let scratch = Scratch::new("bridge-tls");
+    let dir = scratch.path().join("run");
+    let bin = tests::bin_dir();
+    let port = free_port();
+    let listen = format!("tls/127.0.0.1:{port}");
+    let (here, there) = (unique_prefix("tls-l"), unique_prefix("tls-a"));
+    let file = |name: &str, text: &str| {
+        let path = scratch.path().join(name);
+        std::fs::write(&path, text).unwrap();
+        path.to_str().unwrap().to_string()
+    };
+    let users = file("users", "host-b:a long secret\nhost-c:another\n");
+    let (good, bad) = (file("good", "a long secret\n"), file("bad", "a guess\n"));
+    let (cert, key, ca) = (
+        fixture("learner.pem"),
+        fixture("learner-key.pem"),
+        fixture("ca.pem"),
+    );
+    let secure = [
+        "--tls-certificate",
+        &cert,
+        "--tls-private-key",
+        &key,
+        "--users-file",
+        &users,
+    ];
+
+    // A learner host whose flags do not fit starts nothing.
+    let tcp = format!("tcp/127.0.0.1:{port}");
+    let missing = scratch.path().join("nothing.pem");
+    for (listen, extra, expect) in [
+        (
+            &tcp,
+            &secure[..],
+            "--tls-certificate is for a tls/ endpoint, not --listen tcp/",
+        ),
+        (
+            &listen,
+            &secure[4..],
+            "needs --tls-certificate and --tls-private-key",
+        ),
+        (
+            &listen,
+            &[
+                "--tls-certificate",
+                missing.to_str().unwrap(),
+                "--tls-private-key",
+                &key,
+            ][..],
+            "nothing.pem: No such file",
+        ),
+        (
+            &listen,
+            &["--user", "x"][..],
+            "--user belongs to an actor host",
+        ),
+    ] {
+        let mut args = vec![
+            "--bin-dir",
+            &bin,
+            "--map",
+            "tiny-2n",
+            "--actors",
+            "0",
+            "--listen",
+            listen,
+        ];
+        args.extend(extra);
+        tests::assert_one_line_error(&tests::run_script(&args), 2, expect, expect);
+    }
+
+    let mut learner = learner_host(
+        &["bash"],
+        (&dir, &here, &listen, "150"),
+        &secure,
+        &scratch.path().join("learner-host.log"),
+    );
+    wait_for("the learner host to listen", LONG, || {
+        learner
+            .log()
+            .contains("listening on tls/127.0.0.1")
+            .then_some(())
+    });
+    for (extra, expect) in [
+        (
+            &[
+                "--tls-root-ca",
+                &ca,
+                "--user",
+                "host-b",
+                "--password-file",
+                &bad,
+            ][..],
+            "and --user with its password in its --users-file?",
+        ),
+        (
+            &["--user", "host-b", "--password-file", &good][..],
+            "its certificate signed by --tls-root-ca",
+        ),
+        (&["--tls-root-ca", &ca][..], "and no --users-file there?"),
+    ] {
+        let out = tests::run_script(&actor_host_args(&bin, &listen, &there, extra));
+        tests::assert_one_line_error(&out, 2, expect, expect);
+    }
+    let args = actor_host_args(
+        &bin,
+        &listen,
+        &there,
+        &[
+            "--tls-root-ca",
+            &ca,
+            "--user",
+            "host-b",
+            "--password-file",
+            &good,
+        ],
+    );
+    let mut actors = start_script(&["bash"], &args, &scratch.path().join("actor-host.log"));
+    let status = learner
+        .wait_timeout(LONG)
+        .expect("the learner host finishes");
+    let log = learner.log();
+    assert!(status.success(), "{log}\n{}", actors.log());
+    assert!(log.contains("update budget reached"), "{log}");
+    assert!(learner_rows(&dir).last().unwrap().updates >= 150);
+    assert!(actors.log().contains("joined run"), "{}", actors.log());
+    // SAFETY: kill(2) on our own child.
+    unsafe { libc::kill(actors.pid() as i32, libc::SIGTERM) };
+    let stopped = actors.wait_timeout(LONG).expect("the actor host stops");
+    assert_eq!(stopped.code(), Some(130), "{}", actors.log());
+}
+
+/// Two network namespaces joined by a veth pair: the learner host at 10.77.0.1, the actor host
+/// at 10.77.0.2. Deleted (with the pair) when dropped.
+struct Namespaces {
+    learner: String,
+    actors: String,
+}
+
+fn ip(args: &[&str]) -> Result<String, String> {
+    let out = Command::new("ip")
+        .args(args)
+        .output()
+        .map_err(|e| format!("ip: {e}"))?;
+    if out.status.success() {
+        Ok(String::from_utf8_lossy(&out.stdout).into_owned())
+    } else {
+        Err(format!(
+            "ip {}: {}",
+            args.join(" "),
+            String::from_utf8_lossy(&out.stderr).trim()
+        ))
+    }
+}
+
+impl Namespaces {
+    /// Makes them, or says why it cannot (not root, no `ip`, a kernel without namespaces).
+    fn new() -> Result<Namespaces, String> {
+        let tag = std::process::id();
+        let ns = Namespaces {
+            learner: format!("lsa-{tag}-l"),
+            actors: format!("lsa-{tag}-a"),
+        };
+        ip(&["netns", "add", &ns.learner])?;
+        ip(&["netns", "add", &ns.actors])?;
+        let (l, a) = (format!("lsa{tag}l"), format!("lsa{tag}a"));
+        ip(&[
+            "link",
+            "add",
+            &l,
+            "netns",
+            &ns.learner,
+            "type",
+            "veth",
+            "peer",
+            "name",
+            &a,
+            "netns",
+            &ns.actors,
+        ])?;
+        for (name, dev, addr) in [
+            (&ns.learner, &l, "10.77.0.1/24"),
+            (&ns.actors, &a, "10.77.0.2/24"),
+        ] {
+            ip(&["-n", name, "addr", "add", addr, "dev", dev])?;
+            ip(&["-n", name, "link", "set", dev, "up"])?;
+            ip(&["-n", name, "link", "set", "lo", "up"])?;
+        }
+        Ok(ns)
+    }
+
+    /// Bytes the actor host's end of the pair has received.
+    fn received(&self) -> u64 {
+        let dev = format!("lsa{}a", std::process::id());
+        let json = ip(&["-n", &self.actors, "-j", "-s", "link", "show", &dev]).unwrap();
+        let links: serde_json::Value = serde_json::from_str(&json).unwrap();
+        links[0]["stats64"]["rx"]["bytes"].as_u64().unwrap()
+    }
+}
+
+impl Drop for Namespaces {
+    fn drop(&mut self) {
+        for name in [&self.learner, &self.actors] {
+            let _ = ip(&["netns", "del", name]);
+        }
+    }
+}
+
+/// The two hosts' run.sh in two network namespaces, so their traffic crosses a real network
+/// stack (a veth pair) and not loopback: the learner host reaches its budget on the remote
+/// rollouts, and the weights (3 MB a version) are seen crossing the pair. Where namespaces
+/// cannot be made (it takes root), the test says so and checks nothing.
+#[test]
+fn hosts_in_two_network_namespaces() {
+    let ns = match Namespaces::new() {
+        Ok(ns) => ns,
+        Err(why) => {
+            eprintln!("skipped: no network namespaces here ({why})");
+            return;
+        }
+    };
+    let scratch = Scratch::new("bridge-netns");
+    let dir = scratch.path().join("run");
+    let bin = tests::bin_dir();
+    let listen = "tcp/10.77.0.1:7447";
+    let (here, there) = (unique_prefix("ns-l"), unique_prefix("ns-a"));
+    let mut learner = learner_host(
+        &["ip", "netns", "exec", &ns.learner, "bash"],
+        (&dir, &here, listen, "150"),
+        &[],
+        &scratch.path().join("learner-host.log"),
+    );
+    wait_for("the learner host to listen", LONG, || {
+        learner
+            .log()
+            .contains("listening on tcp/10.77.0.1")
+            .then_some(())
+    });
+    let before = ns.received();
+    let mut actors = start_script(
+        &["ip", "netns", "exec", &ns.actors, "bash"],
+        &actor_host_args(&bin, listen, &there, &[]),
+        &scratch.path().join("actor-host.log"),
+    );
+    let status = learner
+        .wait_timeout(LONG)
+        .expect("the learner host finishes");
+    let log = learner.log();
+    assert!(status.success(), "{log}\n{}", actors.log());
+    assert!(log.contains("update budget reached"), "{log}");
+    assert!(learner_rows(&dir).last().unwrap().updates >= 150);
+    let received = ns.received() - before;
+    assert!(received > 3_000_000, "{received} bytes crossed the pair");
+    // SAFETY: kill(2) on our own child.
+    unsafe { libc::kill(actors.pid() as i32, libc::SIGTERM) };
+    let stopped = actors.wait_timeout(LONG).expect("the actor host stops");
+    assert_eq!(stopped.code(), Some(130), "{}", actors.log());
 }
