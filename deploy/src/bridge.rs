@@ -332,10 +332,15 @@ fn bytes_of<T: Copy>(value: &T) -> &[u8] {
 /// Bytes of a rollout before its observations.
 const ROLLOUT_HEAD: usize = size_of::<Rollout>() - MAX_EPISODE_STEPS * STACK_BYTES;
 
+/// The bytes the bridge carries for a rollout of `steps` steps: its head and their
+/// observations.
+pub fn rollout_wire_len(steps: usize) -> usize {
+    ROLLOUT_HEAD + steps.min(MAX_EPISODE_STEPS) * STACK_BYTES
+}
+
 /// A rollout's bytes up to its last step's observation.
 fn rollout_bytes(r: &Rollout) -> &[u8] {
-    let steps = (r.steps as usize).min(MAX_EPISODE_STEPS);
-    &bytes_of(r)[..ROLLOUT_HEAD + steps * STACK_BYTES]
+    &bytes_of(r)[..rollout_wire_len(r.steps as usize)]
 }
 
 /// Checks that `bytes` are a whole `T`, or for a rollout its head and whole steps.
@@ -1162,6 +1167,7 @@ mod tests {
         let bytes = rollout_bytes(&r);
         assert_eq!(bytes.len(), ROLLOUT_HEAD + 3 * STACK_BYTES);
         assert_eq!(ROLLOUT_HEAD, 312);
+        assert_eq!(rollout_wire_len(99), size_of::<Rollout>());
         assert!(check_len::<Rollout>(bytes, "rollout").is_ok());
         assert!(check_len::<Rollout>(&bytes[..bytes.len() - 1], "rollout").is_err());
         assert!(check_len::<EpisodeResult>(&[0; 3], "episode result").is_err());

@@ -5,6 +5,7 @@ use std::process::ExitCode;
 
 use clap::{Args, Parser, Subcommand};
 use deploy::bridge::{self, ActorSide, LearnerSide, Seal, Security};
+use deploy::bridge_bench;
 use proto::{MapName, PROTOCOL_VERSION};
 
 /// Carries a run's messages between this host's iceoryx2 services and other hosts over zenoh.
@@ -24,6 +25,38 @@ enum Command {
     /// answered (one JSON line), then carry this host's actors' messages to it and its
     /// weights and querying distribution to them.
     Actors(ActorArgs),
+    /// Rollouts/s and MB/s through two bridges on loopback against iceoryx2 on one host, and
+    /// the weights' latency to an actor host: a table, or JSON with --json.
+    Bench(BenchArgs),
+    /// The benchmark's rollout sender (started by `bench`).
+    #[command(hide = true)]
+    BenchSender {
+        #[arg(long)]
+        prefix: String,
+        #[arg(long)]
+        steps: usize,
+    },
+}
+
+#[derive(Args)]
+struct BenchArgs {
+    /// Seconds per rollout leg.
+    #[arg(long, default_value_t = 5.0)]
+    seconds: f64,
+    /// Episode lengths to send, in steps (at most 30; a Studio-2N2H episode of the paper's
+    /// agent takes about 16).
+    #[arg(long, value_delimiter = ',', default_value = "16,30",
+          value_parser = clap::value_parser!(u32).range(1..=proto::MAX_EPISODE_STEPS as i64))]
+    steps: Vec<u32>,
+    /// Weights publishes timed.
+    #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u32).range(1..))]
+    rounds: u32,
+    /// Values per weights publish (Studio-2N2H's policy has 816,616).
+    #[arg(long, default_value_t = 816_616)]
+    floats: usize,
+    /// Print JSON instead of the table.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Args)]
@@ -90,6 +123,17 @@ struct ActorArgs {
 
 fn run(command: Command) -> anyhow::Result<()> {
     match command {
+        Command::Bench(a) => {
+            let steps: Vec<usize> = a.steps.iter().map(|&s| s as usize).collect();
+            let report = bridge_bench::run(a.seconds, &steps, a.rounds as usize, a.floats)?;
+            if a.json {
+                println!("{}", serde_json::to_string_pretty(&report)?);
+            } else {
+                print!("{}", bridge_bench::table(&report));
+            }
+            Ok(())
+        }
+        Command::BenchSender { prefix, steps } => bridge_bench::sender(&prefix, steps),
         Command::Learner(a) => {
             proto::ServiceNames::new(&a.prefix)?;
             proto::methods::check_method(&a.method).map_err(anyhow::Error::msg)?;

@@ -9,6 +9,7 @@
 //! then, so an interrupted run is continued by `--resume` (and by `experiment.sh`).
 
 pub mod bridge;
+pub mod bridge_bench;
 pub mod children;
 pub mod config;
 pub mod dashboard;
