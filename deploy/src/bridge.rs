@@ -14,7 +14,10 @@
 //! The data channels never drop: zenoh's links are reliable (TCP or TLS), its congestion
 //! control blocks, queues are bounded, and a
 //! full queue blocks the local actors through iceoryx2 as on one host; an actor host forwards
-//! nothing until the learner host's subscribers are there. Weights and the distribution are
+//! nothing until the learner host's subscribers are there. Rollouts go as zenoh queries that
+//! the learner host answers once the rollout is in its iceoryx2 service, and an actor host has
+//! at most [`ROLLOUTS_IN_FLIGHT`] unanswered: without that bound the links' buffers held some
+//! 30 rollouts, which the learner then trained on with weights that many versions old. Weights and the distribution are
 //! latest-value (a ring of one, stale ones dropped); a joining actor host asks for the current
 //! weights at once. The SupCon request/response stays on the learner host.
 //!
@@ -27,7 +30,7 @@
 //!
 //! Scouting is off: a session talks only to the endpoints it is given.
 
-use std::collections::BTreeSet;
+use std::collections::{BTreeSet, VecDeque};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, anyhow, bail};
@@ -40,10 +43,11 @@ use proto::rollout::Rollout;
 use proto::weights::WeightsHeader;
 use proto::{MAX_ACTORS, MAX_EPISODE_STEPS, MapName, PROTOCOL_VERSION, STACK_BYTES, ServiceNames};
 use serde::{Deserialize, Serialize};
-use tracing::{info, warn};
+use tracing::{debug, info, warn};
 use zenoh::Wait;
-use zenoh::handlers::{FifoChannel, RingChannel};
+use zenoh::handlers::{FifoChannel, FifoChannelHandler, RingChannel};
 use zenoh::qos::CongestionControl;
+use zenoh::query::Reply;
 
 /// The learner host's answer to a probe.
 pub const KEY_RUN: &str = "lsa/run";
@@ -55,6 +59,11 @@ const KEY_QUERYING: &str = "lsa/querying";
 
 /// How long an actor host waits for the learner host's answer.
 pub const PROBE_TIMEOUT: Duration = Duration::from_secs(10);
+/// Rollouts an actor host sends before the learner host has answered for the first: about what
+/// waits on one host (a rollout in each actor's queue).
+pub const ROLLOUTS_IN_FLIGHT: usize = 4;
+/// How long an actor host waits for the answer for a rollout before it counts it lost.
+const ROLLOUT_TIMEOUT: Duration = Duration::from_secs(10);
 /// Between two progress lines.
 const REPORT_EVERY: Duration = Duration::from_secs(10);
 const MAGIC: &[u8; 4] = b"LSAb";
@@ -450,6 +459,18 @@ fn node(prefix: &str) -> Result<(Node<ipc::Service>, ServiceNames)> {
     Ok((node, names))
 }
 
+/// Answers an actor host's rollout query: empty once the rollout is in the learner's queue, or
+/// the reason it was refused. An actor host that has gone meanwhile is no error.
+fn answer_rollout(query: &zenoh::query::Query, outcome: Result<(), String>) {
+    let sent = match outcome {
+        Ok(()) => query.reply(KEY_ROLLOUT, Vec::<u8>::new()).wait(),
+        Err(why) => query.reply_err(why).wait(),
+    };
+    if let Err(e) = sent {
+        debug!("cannot answer a rollout query: {e}");
+    }
+}
+
 /// The learner host's side, until SIGINT or SIGTERM.
 pub fn learner_side(side: &LearnerSide, ours: &Seal) -> Result<()> {
     let (listen, prefix) = (side.listen.as_str(), side.prefix.as_str());
@@ -473,11 +494,12 @@ pub fn learner_side(side: &LearnerSide, ours: &Seal) -> Result<()> {
         .publisher_builder()
         .create()
         .map_err(|e| port("episode-result", &e))?;
+    // Each actor host has at most ROLLOUTS_IN_FLIGHT queries open; this holds a few hosts'.
     let z_rollouts = session
-        .declare_subscriber(KEY_ROLLOUT)
-        .with(FifoChannel::new(2))
+        .declare_queryable(KEY_ROLLOUT)
+        .with(FifoChannel::new(4 * ROLLOUTS_IN_FLIGHT))
         .wait()
-        .map_err(zerr("rollout subscriber"))?;
+        .map_err(zerr("rollout queryable"))?;
     let z_goals = session
         .declare_subscriber(KEY_GOAL)
         .with(FifoChannel::new(16))
@@ -509,20 +531,25 @@ pub fn learner_side(side: &LearnerSide, ours: &Seal) -> Result<()> {
             break;
         }
         let mut busy = false;
+        // `$answer` is called with the message (a sample, or a rollout's query) and whether it
+        // went into the local service, or why not.
         macro_rules! forward {
-            ($sub:expr, $what:literal, $ty:ty, $service:expr, $publisher:expr) => {
-                while let Ok(Some(sample)) = $sub.try_recv() {
+            ($sub:expr, $what:literal, $ty:ty, $service:expr, $publisher:expr,
+             $bytes:expr, $answer:expr) => {
+                while let Ok(Some(message)) = $sub.try_recv() {
                     busy = true;
-                    let bytes = sample.payload().to_bytes();
+                    let bytes = $bytes(&message);
                     match payload_of::<$ty>(&bytes, ours, $what) {
                         Err(why) => {
                             traffic.refused += 1;
                             refused.say($what, &why);
+                            $answer(&message, Err(why));
                         }
                         Ok(payload) => {
                             if !publish_bytes::<$ty>(&node, &$service, &$publisher, payload)? {
                                 return Ok(());
                             }
+                            $answer(&message, Ok(()));
                             traffic.messages += 1;
                             traffic.bytes += bytes.len() as u64;
                             // Every one of these payloads starts with its version and actor id.
@@ -541,14 +568,37 @@ pub fn learner_side(side: &LearnerSide, ours: &Seal) -> Result<()> {
                 }
             };
         }
-        forward!(z_rollouts, "rollout", Rollout, rollout_service, rollouts);
-        forward!(z_goals, "goal state", GoalState, goal_service, goals);
+        let sample_bytes = |s: &zenoh::sample::Sample| s.payload().to_bytes().into_owned();
+        let no_answer = |_: &zenoh::sample::Sample, _: Result<(), String>| {};
+        forward!(
+            z_rollouts,
+            "rollout",
+            Rollout,
+            rollout_service,
+            rollouts,
+            |q: &zenoh::query::Query| q
+                .payload()
+                .map(|p| p.to_bytes().into_owned())
+                .unwrap_or_default(),
+            answer_rollout
+        );
+        forward!(
+            z_goals,
+            "goal state",
+            GoalState,
+            goal_service,
+            goals,
+            sample_bytes,
+            no_answer
+        );
         forward!(
             z_results,
             "episode result",
             EpisodeResult,
             result_service,
-            results
+            results,
+            sample_bytes,
+            no_answer
         );
         if since.elapsed() >= REPORT_EVERY {
             let secs = since.elapsed().as_secs_f64();
@@ -590,14 +640,16 @@ fn serve_latest(session: &zenoh::Session, side: &LearnerSide, ours: &Seal) -> Re
         .subscriber_builder()
         .create()
         .map_err(|e| port("querying", &e))?;
-    let latest = |key: &'static str| {
+    let latest = |key: &'static str, congestion| {
         session
             .declare_publisher(key)
-            .congestion_control(CongestionControl::Drop)
+            .congestion_control(congestion)
             .wait()
     };
-    let z_weights = latest(KEY_WEIGHTS).map_err(zerr("weights publisher"))?;
-    let z_querying = latest(KEY_QUERYING).map_err(zerr("querying publisher"))?;
+    let z_weights =
+        latest(KEY_WEIGHTS, CongestionControl::Block).map_err(zerr("weights publisher"))?;
+    let z_querying =
+        latest(KEY_QUERYING, CongestionControl::Drop).map_err(zerr("querying publisher"))?;
     let q_run = session
         .declare_queryable(KEY_RUN)
         .wait()
@@ -840,7 +892,6 @@ pub fn actor_side(side: &ActorSide, session: &zenoh::Session, ours: &Seal) -> Re
             .congestion_control(CongestionControl::Block)
             .wait()
     };
-    let z_rollouts = data(KEY_ROLLOUT).map_err(zerr("rollout publisher"))?;
     let z_goals = data(KEY_GOAL).map_err(zerr("goal-state publisher"))?;
     let z_results = data(KEY_RESULT).map_err(zerr("episode-result publisher"))?;
     let z_weights = session
@@ -866,13 +917,15 @@ pub fn actor_side(side: &ActorSide, session: &zenoh::Session, ours: &Seal) -> Re
     let mut have_weights = false;
     let mut asked: Option<Instant> = None;
     let mut last_connect = Instant::now();
+    // The rollouts sent whose answer has not come: when each went, and where its answer comes.
+    let mut in_flight: VecDeque<(Instant, FifoChannelHandler<Reply>)> = VecDeque::new();
     loop {
         if node.wait(Duration::ZERO).is_err() {
             break;
         }
         // Nothing is forwarded while the learner host's subscribers are not there: the local
         // actors wait (their queues fill), nothing is put into the void.
-        let matching = z_rollouts
+        let matching = z_goals
             .matching_status()
             .wait()
             .map_err(zerr("matching status"))?
@@ -973,7 +1026,53 @@ pub fn actor_side(side: &ActorSide, session: &zenoh::Session, ours: &Seal) -> Re
                 }
             }
         }
+        // Answers, in order: a query whose answer came, or whose channel closed (answered,
+        // timed out, or its link gone), is done.
+        while let Some((sent, replies)) = in_flight.front() {
+            let done = match replies.try_recv() {
+                Ok(Some(reply)) => {
+                    if let Err(e) = reply.into_result() {
+                        let why = String::from_utf8_lossy(&e.payload().to_bytes()).into_owned();
+                        refused.say("rollout (the learner host's answer)", &why);
+                    }
+                    true
+                }
+                Ok(None) => false,
+                Err(_) => {
+                    if sent.elapsed() >= ROLLOUT_TIMEOUT {
+                        refused.say("rollout", "no answer from the learner host in time");
+                    }
+                    true
+                }
+            };
+            if !done {
+                break;
+            }
+            in_flight.pop_front();
+            busy = true;
+        }
         if connected {
+            // At most ROLLOUTS_IN_FLIGHT unanswered: the rest wait in the actors' queues.
+            while in_flight.len() < ROLLOUTS_IN_FLIGHT {
+                let Some(sample) = rollouts
+                    .receive()
+                    .map_err(|e| anyhow!("cannot read a local rollout: {e:?}"))?
+                else {
+                    break;
+                };
+                busy = true;
+                let sealed = seal(ours, rollout_bytes(sample.payload()));
+                traffic.messages += 1;
+                traffic.bytes += sealed.len() as u64;
+                let replies = session
+                    .get(KEY_ROLLOUT)
+                    .payload(sealed)
+                    .congestion_control(CongestionControl::Block)
+                    .timeout(ROLLOUT_TIMEOUT)
+                    .wait()
+                    .map_err(zerr("rollout query"))?;
+                in_flight.push_back((Instant::now(), replies));
+            }
             macro_rules! forward {
                 ($sub:expr, $publisher:expr, $bytes:expr, $what:literal) => {
                     while let Some(sample) = $sub
@@ -991,7 +1090,6 @@ pub fn actor_side(side: &ActorSide, session: &zenoh::Session, ours: &Seal) -> Re
                     }
                 };
             }
-            forward!(rollouts, z_rollouts, rollout_bytes, "rollout");
             forward!(goals, z_goals, bytes_of::<GoalState>, "goal state");
             forward!(
                 results,
