@@ -579,7 +579,12 @@ unsafe fn send_filled<T: std::fmt::Debug + ZeroCopySend + 'static>(
     fill(sample.payload_mut().as_mut_ptr());
     // SAFETY: the caller's `fill` wrote every field.
     let sample = unsafe { sample.assume_init() };
-    sample.send().map_err(|e| failed(&e))?;
+    // A send blocked on a full queue gives up on SIGINT or SIGTERM: that is a stop, not a
+    // failure.
+    sample.send().map_err(|e| match node.wait(Duration::ZERO) {
+        Err(_) => Ended::Stopped,
+        Ok(()) => failed(&e),
+    })?;
     Ok(started.elapsed().as_secs_f64())
 }
 
