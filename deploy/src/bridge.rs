@@ -30,10 +30,11 @@
 //!
 //! Scouting is off: a session talks only to the endpoints it is given.
 
-use std::collections::{BTreeSet, VecDeque};
+use std::collections::{BTreeMap, BTreeSet, VecDeque};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, anyhow, bail};
+use iceoryx2::port::ReceiveError;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use proto::episode::EpisodeResult;
@@ -429,6 +430,8 @@ struct Traffic {
     messages: u64,
     bytes: u64,
     actors: BTreeSet<u32>,
+    /// Rollouts by actor (the learner host's side).
+    rollouts: BTreeMap<u32, u64>,
     refused: u64,
 }
 
@@ -470,6 +473,47 @@ fn answer_rollout(query: &zenoh::query::Query, outcome: Result<(), String>) {
         debug!("cannot answer a rollout query: {e}");
     }
 }
+
+/// Messages queued by sender, taken one sender after the other (in the order of their ids).
+struct RoundRobin<T> {
+    queues: BTreeMap<u32, VecDeque<T>>,
+    /// The sender taken last.
+    last: Option<u32>,
+}
+
+impl<T> Default for RoundRobin<T> {
+    fn default() -> Self {
+        RoundRobin {
+            queues: BTreeMap::new(),
+            last: None,
+        }
+    }
+}
+
+impl<T> RoundRobin<T> {
+    fn push(&mut self, sender: u32, message: T) {
+        self.queues.entry(sender).or_default().push_back(message);
+    }
+
+    /// The oldest message of the sender after the last one taken (wrapping around).
+    fn pop(&mut self) -> Option<T> {
+        let after = self
+            .last
+            .and_then(|last| self.queues.range(last + 1..).next())
+            .or_else(|| self.queues.iter().next())
+            .map(|(&id, _)| id)?;
+        let queue = self.queues.get_mut(&after).expect("a key just found");
+        let message = queue.pop_front().expect("queues are never empty");
+        if queue.is_empty() {
+            self.queues.remove(&after);
+        }
+        self.last = Some(after);
+        Some(message)
+    }
+}
+
+/// A rollout lent by an actor's queue.
+type RolloutSample = iceoryx2::sample::Sample<ipc::Service, Rollout, ()>;
 
 /// The learner host's side, until SIGINT or SIGTERM.
 pub fn learner_side(side: &LearnerSide, ours: &Seal) -> Result<()> {
@@ -555,6 +599,9 @@ pub fn learner_side(side: &LearnerSide, ours: &Seal) -> Result<()> {
                             // Every one of these payloads starts with its version and actor id.
                             let id = u32::from_le_bytes(payload[4..8].try_into().expect("4"));
                             traffic.actors.insert(id);
+                            if $what == "rollout" {
+                                *traffic.rollouts.entry(id).or_default() += 1;
+                            }
                             if remote_actors.insert(id) {
                                 info!(
                                     "remote actor {id} is sending; {} remote actor(s) so far, \
@@ -602,13 +649,23 @@ pub fn learner_side(side: &LearnerSide, ours: &Seal) -> Result<()> {
         );
         if since.elapsed() >= REPORT_EVERY {
             let secs = since.elapsed().as_secs_f64();
+            let by_actor: Vec<String> = traffic
+                .rollouts
+                .iter()
+                .map(|(id, n)| format!("{id}: {n}"))
+                .collect();
             info!(
                 "{} remote actor(s) in the last {secs:.0} s: {:.1} messages/s, {:.2} MB/s from \
-                 actor hosts, {} refused",
+                 actor hosts, {} refused; rollouts by actor: {}",
                 traffic.actors.len(),
                 traffic.messages as f64 / secs,
                 traffic.bytes as f64 / secs / 1e6,
-                traffic.refused
+                traffic.refused,
+                if by_actor.is_empty() {
+                    "none".to_string()
+                } else {
+                    by_actor.join(", ")
+                }
             );
             traffic = Traffic::default();
             since = Instant::now();
@@ -917,8 +974,11 @@ pub fn actor_side(side: &ActorSide, session: &zenoh::Session, ours: &Seal) -> Re
     let mut have_weights = false;
     let mut asked: Option<Instant> = None;
     let mut last_connect = Instant::now();
-    // The rollouts sent whose answer has not come: when each went, and where its answer comes.
-    let mut in_flight: VecDeque<(Instant, FifoChannelHandler<Reply>)> = VecDeque::new();
+    // The rollouts sent whose answer has not come: when each went, where its answer comes, and
+    // the sample (lent by its actor's queue until then).
+    let mut in_flight: VecDeque<(Instant, FifoChannelHandler<Reply>, RolloutSample)> =
+        VecDeque::new();
+    let mut held = RoundRobin::default();
     loop {
         if node.wait(Duration::ZERO).is_err() {
             break;
@@ -1028,7 +1088,7 @@ pub fn actor_side(side: &ActorSide, session: &zenoh::Session, ours: &Seal) -> Re
         }
         // Answers, in order: a query whose answer came, or whose channel closed (answered,
         // timed out, or its link gone), is done.
-        while let Some((sent, replies)) = in_flight.front() {
+        while let Some((sent, replies, _)) = in_flight.front() {
             let done = match replies.try_recv() {
                 Ok(Some(reply)) => {
                     if let Err(e) = reply.into_result() {
@@ -1052,12 +1112,24 @@ pub fn actor_side(side: &ActorSide, session: &zenoh::Session, ours: &Seal) -> Re
             busy = true;
         }
         if connected {
-            // At most ROLLOUTS_IN_FLIGHT unanswered: the rest wait in the actors' queues.
+            // Every rollout the actors' queues hold is taken, and they are sent one actor after
+            // the other. iceoryx2 hands rollouts over from the first actor that has one, so an
+            // actor whose next episode is always ready would go nine times in ten; but a sample
+            // is held until its answer, and iceoryx2 lends an actor's queue out at most twice,
+            // so the others get their turns.
+            loop {
+                match rollouts.receive() {
+                    Ok(Some(sample)) => {
+                        busy = true;
+                        held.push(sample.payload().actor_id, sample);
+                    }
+                    Ok(None) | Err(ReceiveError::ExceedsMaxBorrows) => break,
+                    Err(e) => bail!("cannot read a local rollout: {e:?}"),
+                }
+            }
+            // At most ROLLOUTS_IN_FLIGHT unanswered: the rest wait here and in the actors' queues.
             while in_flight.len() < ROLLOUTS_IN_FLIGHT {
-                let Some(sample) = rollouts
-                    .receive()
-                    .map_err(|e| anyhow!("cannot read a local rollout: {e:?}"))?
-                else {
+                let Some(sample) = held.pop() else {
                     break;
                 };
                 busy = true;
@@ -1071,7 +1143,7 @@ pub fn actor_side(side: &ActorSide, session: &zenoh::Session, ours: &Seal) -> Re
                     .timeout(ROLLOUT_TIMEOUT)
                     .wait()
                     .map_err(zerr("rollout query"))?;
-                in_flight.push_back((Instant::now(), replies));
+                in_flight.push_back((Instant::now(), replies, sample));
             }
             macro_rules! forward {
                 ($sub:expr, $publisher:expr, $bytes:expr, $what:literal) => {
@@ -1211,6 +1283,32 @@ mod tests {
             serde_json::to_string(&cert).unwrap()
         );
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// Senders take turns whatever order their messages came in, each in its own order.
+    #[test]
+    fn held_rollouts_go_one_actor_after_the_other() {
+        let mut held = RoundRobin::default();
+        for (actor, episode) in [
+            (0, "a0"),
+            (0, "a1"),
+            (0, "a2"),
+            (5, "b0"),
+            (2, "c0"),
+            (5, "b1"),
+        ] {
+            held.push(actor, episode);
+        }
+        let mut order = Vec::new();
+        // Actor 0's next rollout comes in while the others are being taken.
+        for _ in 0..3 {
+            order.push(held.pop().unwrap());
+        }
+        held.push(0, "a3");
+        while let Some(episode) = held.pop() {
+            order.push(episode);
+        }
+        assert_eq!(order, ["a0", "c0", "b0", "a1", "b1", "a2", "a3"]);
     }
 
     /// A seal round-trips, and each mismatch is named: protocol first, then map, then run.

@@ -327,6 +327,24 @@ fn two_run_sh_as_two_hosts() {
             && l.ends_with("0 local + 2 remote actors")),
         "{log}"
     );
+    // The two remote actors take turns: in a 10 s interval neither sent three times as many
+    // rollouts as the other (one actor's went nine times in ten before the bridge sent them
+    // in turn).
+    let fair = log
+        .lines()
+        .filter_map(|l| {
+            l.split_once("rollouts by actor: ")
+                .map(|(_, counts)| counts)
+        })
+        .filter_map(|counts| {
+            let n: Vec<u64> = counts
+                .split(", ")
+                .filter_map(|c| c.split_once(": ")?.1.parse().ok())
+                .collect();
+            (n.len() == 2).then(|| (n[0].min(n[1]), n[0].max(n[1])))
+        })
+        .any(|(fewer, more)| more >= 20 && 3 * fewer >= more);
+    assert!(fair, "{log}");
     let rows = learner_rows(&dir);
     assert!(rows.last().unwrap().updates >= 400, "{rows:?}");
     let hosts = actor_host.log();
