@@ -32,7 +32,7 @@ while [[ $# -gt 0 ]]; do
     --hosts) [[ "${2:-}" =~ ^[0-9]+$ ]] || die "--hosts takes a count"; HOSTS="$2"; shift 2 ;;
     --learner-threads) [[ "${2:-}" =~ ^[1-9][0-9]?$ ]] || die "--learner-threads takes a whole number"; THREADS="$2"; shift 2 ;;
     --bin-dir) BIN="${2:-}"; shift 2 ;;
-    -h | --help) sed -n 2,16p "$0"; exit 0 ;;
+    -h | --help) sed -n 2,15p "$0"; exit 0 ;;
     *) die "unknown option \`$1\`" ;;
     esac
 done
