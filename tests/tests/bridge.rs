@@ -708,3 +708,57 @@ fn hosts_in_two_network_namespaces() {
     let stopped = actors.wait_timeout(LONG).expect("the actor host stops");
     assert_eq!(stopped.code(), Some(130), "{}", actors.log());
 }
+
+/// `bridge bench` measures both paths (no speed is asserted: only that each leg ran and that
+/// MB/s is rollouts/s times a rollout's size on the wire, its 312-byte head and 4 stacks of
+/// 16 × 42 × 42 bytes).
+#[test]
+fn the_bridge_bench_measures_both_paths() {
+    let out = run(
+        "bridge",
+        &[
+            "bench",
+            "--seconds",
+            "0.5",
+            "--steps",
+            "4",
+            "--rounds",
+            "2",
+            "--json",
+        ],
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let rollouts = report["rollouts"].as_array().unwrap();
+    let paths: Vec<&str> = rollouts
+        .iter()
+        .map(|l| l["path"].as_str().unwrap())
+        .collect();
+    assert_eq!(paths, ["iceoryx2", "bridge"]);
+    for leg in rollouts {
+        assert_eq!(leg["steps"], 4);
+        let per_s = leg["per_s"].as_f64().unwrap();
+        assert!(per_s > 0.0, "{leg}");
+        let wire = (312 + 4 * 16 * 42 * 42) as f64;
+        let mb = leg["mb_per_s"].as_f64().unwrap();
+        assert!(
+            (mb - per_s * wire / 1e6).abs() < 1e-6 * mb.max(1.0),
+            "{leg}"
+        );
+    }
+    let weights = report["weights"].as_array().unwrap();
+    assert_eq!(weights.len(), 2);
+    for leg in weights {
+        assert_eq!(leg["rounds"], 2);
+        assert_eq!(leg["floats"], 816_616);
+        let (p50, max) = (
+            leg["p50_ms"].as_f64().unwrap(),
+            leg["max_ms"].as_f64().unwrap(),
+        );
+        assert!(p50 > 0.0 && p50 <= max, "{leg}");
+    }
+}
