@@ -107,19 +107,10 @@ pub fn sender(prefix: &str, steps: usize) -> Result<()> {
     Ok(())
 }
 
-/// SIGTERM, then SIGKILL if it has not gone after 5 s (a sender blocked on a full queue).
+/// Stops a child: SIGTERM, then SIGKILL if it has not gone after 5 s (a sender blocked on a
+/// full queue).
 fn stop(mut child: Child) {
-    // SAFETY: kill(2) on our own unreaped child.
-    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
-    let deadline = Instant::now() + Duration::from_secs(5);
-    while Instant::now() < deadline {
-        if let Ok(Some(_)) = child.try_wait() {
-            return;
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    let _ = child.kill();
-    let _ = child.wait();
+    crate::children::terminate(&mut child, Duration::from_secs(5));
 }
 
 /// This binary with `args`, its output dropped but for stdout when `piped`.
@@ -345,6 +336,14 @@ fn legs(
     Ok(report)
 }
 
+/// A leg's path in words.
+fn label(path: &str) -> &'static str {
+    match path {
+        "bridge" => "bridge (zenoh, loopback)",
+        _ => "iceoryx2 (one host)",
+    }
+}
+
 /// The report as a table.
 pub fn table(r: &BridgeReport) -> String {
     let mut out = format!(
@@ -352,13 +351,12 @@ pub fn table(r: &BridgeReport) -> String {
         "rollouts", "steps", "rollouts/s", "MB/s"
     );
     for leg in &r.rollouts {
-        let path = match leg.path {
-            "bridge" => "bridge (zenoh, loopback)",
-            _ => "iceoryx2 (one host)",
-        };
         out += &format!(
-            "{path:<28} {:>6} {:>12.1} {:>9.1}\n",
-            leg.steps, leg.per_s, leg.mb_per_s
+            "{:<28} {:>6} {:>12.1} {:>9.1}\n",
+            label(leg.path),
+            leg.steps,
+            leg.per_s,
+            leg.mb_per_s
         );
     }
     out += &format!(
@@ -366,13 +364,13 @@ pub fn table(r: &BridgeReport) -> String {
         "weights to an actor", "floats", "rounds", "p50 ms", "max ms"
     );
     for leg in &r.weights {
-        let path = match leg.path {
-            "bridge" => "bridge (zenoh, loopback)",
-            _ => "iceoryx2 (one host)",
-        };
         out += &format!(
-            "{path:<28} {:>9} {:>7} {:>8.2} {:>8.2}\n",
-            leg.floats, leg.rounds, leg.p50_ms, leg.max_ms
+            "{:<28} {:>9} {:>7} {:>8.2} {:>8.2}\n",
+            label(leg.path),
+            leg.floats,
+            leg.rounds,
+            leg.p50_ms,
+            leg.max_ms
         );
     }
     out

@@ -95,17 +95,11 @@ impl Child {
         if let Some(s) = self.exited() {
             return Some(s);
         }
-        self.signal(libc::SIGTERM);
-        let deadline = Instant::now() + grace;
-        while Instant::now() < deadline {
-            if let Some(s) = self.exited() {
-                return Some(s);
-            }
-            std::thread::sleep(Duration::from_millis(20));
+        let status = terminate(&mut self.process, grace);
+        for copier in self.copiers.drain(..) {
+            let _ = copier.join();
         }
-        let _ = self.process.kill();
-        let _ = self.process.wait();
-        self.exited()
+        status
     }
 
     /// Sends `signal` to it (not yet reaped, so the pid is still its own).
@@ -127,6 +121,22 @@ impl Child {
             std::thread::sleep(Duration::from_millis(50));
         }
     }
+}
+
+/// SIGTERM to `process`, then a wait of up to `grace`; SIGKILL after that. Returns the exit
+/// status.
+pub fn terminate(process: &mut StdChild, grace: Duration) -> Option<ExitStatus> {
+    // SAFETY: kill(2) on a child of this process that has not been reaped.
+    unsafe { libc::kill(process.id() as libc::pid_t, libc::SIGTERM) };
+    let deadline = Instant::now() + grace;
+    while Instant::now() < deadline {
+        if let Ok(Some(s)) = process.try_wait() {
+            return Some(s);
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let _ = process.kill();
+    process.wait().ok()
 }
 
 /// An exit status in words: `status 3` or `signal 9`.
