@@ -17,9 +17,9 @@
 //! nothing until the learner host's subscribers are there. Rollouts go as zenoh queries that
 //! the learner host answers once the rollout is in its iceoryx2 service, and an actor host has
 //! at most [`ROLLOUTS_IN_FLIGHT`] unanswered: without that bound the links' buffers held some
-//! 30 rollouts, which the learner then trained on with weights that many versions old. Weights and the distribution are
-//! latest-value (a ring of one, stale ones dropped); a joining actor host asks for the current
-//! weights at once. The SupCon request/response stays on the learner host.
+//! 30 rollouts, which the learner then trained on with weights that many versions old.
+//! Weights and the distribution are latest-value (the newest taken from iceoryx2, a ring of
+//! one on the actor host); a joining actor host asks for the current weights at once. The SupCon request/response stays on the learner host.
 //!
 //! Every zenoh message is sealed with the protocol version, the run id and the map
 //! ([`seal`]); one of another build, run or map is refused with one line and never reaches
@@ -471,44 +471,6 @@ fn answer_rollout(query: &zenoh::query::Query, outcome: Result<(), String>) {
     };
     if let Err(e) = sent {
         debug!("cannot answer a rollout query: {e}");
-    }
-}
-
-/// Messages queued by sender, taken one sender after the other (in the order of their ids).
-struct RoundRobin<T> {
-    queues: BTreeMap<u32, VecDeque<T>>,
-    /// The sender taken last.
-    last: Option<u32>,
-}
-
-impl<T> Default for RoundRobin<T> {
-    fn default() -> Self {
-        RoundRobin {
-            queues: BTreeMap::new(),
-            last: None,
-        }
-    }
-}
-
-impl<T> RoundRobin<T> {
-    fn push(&mut self, sender: u32, message: T) {
-        self.queues.entry(sender).or_default().push_back(message);
-    }
-
-    /// The oldest message of the sender after the last one taken (wrapping around).
-    fn pop(&mut self) -> Option<T> {
-        let after = self
-            .last
-            .and_then(|last| self.queues.range(last + 1..).next())
-            .or_else(|| self.queues.iter().next())
-            .map(|(&id, _)| id)?;
-        let queue = self.queues.get_mut(&after).expect("a key just found");
-        let message = queue.pop_front().expect("queues are never empty");
-        if queue.is_empty() {
-            self.queues.remove(&after);
-        }
-        self.last = Some(after);
-        Some(message)
     }
 }
 
@@ -978,7 +940,7 @@ pub fn actor_side(side: &ActorSide, session: &zenoh::Session, ours: &Seal) -> Re
     // the sample (lent by its actor's queue until then).
     let mut in_flight: VecDeque<(Instant, FifoChannelHandler<Reply>, RolloutSample)> =
         VecDeque::new();
-    let mut held = RoundRobin::default();
+    let mut held: VecDeque<RolloutSample> = VecDeque::new();
     loop {
         if node.wait(Duration::ZERO).is_err() {
             break;
@@ -1112,16 +1074,17 @@ pub fn actor_side(side: &ActorSide, session: &zenoh::Session, ours: &Seal) -> Re
             busy = true;
         }
         if connected {
-            // Every rollout the actors' queues hold is taken, and they are sent one actor after
-            // the other. iceoryx2 hands rollouts over from the first actor that has one, so an
-            // actor whose next episode is always ready would go nine times in ten; but a sample
-            // is held until its answer, and iceoryx2 lends an actor's queue out at most twice,
-            // so the others get their turns.
+            // Every rollout the actors' queues hold is taken and sent in the order taken.
+            // iceoryx2 hands rollouts over from the first actor that has one, so an actor whose
+            // next episode is always ready, taken only as answers freed room, went nine times in
+            // ten; but a sample is held until its answer and iceoryx2 lends an actor's queue out
+            // at most twice, so an actor's next rollout queues behind the others' and each
+            // actor gets its turn.
             loop {
                 match rollouts.receive() {
                     Ok(Some(sample)) => {
                         busy = true;
-                        held.push(sample.payload().actor_id, sample);
+                        held.push_back(sample);
                     }
                     Ok(None) | Err(ReceiveError::ExceedsMaxBorrows) => break,
                     Err(e) => bail!("cannot read a local rollout: {e:?}"),
@@ -1129,7 +1092,7 @@ pub fn actor_side(side: &ActorSide, session: &zenoh::Session, ours: &Seal) -> Re
             }
             // At most ROLLOUTS_IN_FLIGHT unanswered: the rest wait here and in the actors' queues.
             while in_flight.len() < ROLLOUTS_IN_FLIGHT {
-                let Some(sample) = held.pop() else {
+                let Some(sample) = held.pop_front() else {
                     break;
                 };
                 busy = true;
@@ -1283,32 +1246,6 @@ mod tests {
             serde_json::to_string(&cert).unwrap()
         );
         std::fs::remove_dir_all(&dir).unwrap();
-    }
-
-    /// Senders take turns whatever order their messages came in, each in its own order.
-    #[test]
-    fn held_rollouts_go_one_actor_after_the_other() {
-        let mut held = RoundRobin::default();
-        for (actor, episode) in [
-            (0, "a0"),
-            (0, "a1"),
-            (0, "a2"),
-            (5, "b0"),
-            (2, "c0"),
-            (5, "b1"),
-        ] {
-            held.push(actor, episode);
-        }
-        let mut order = Vec::new();
-        // Actor 0's next rollout comes in while the others are being taken.
-        for _ in 0..3 {
-            order.push(held.pop().unwrap());
-        }
-        held.push(0, "a3");
-        while let Some(episode) = held.pop() {
-            order.push(episode);
-        }
-        assert_eq!(order, ["a0", "c0", "b0", "a1", "b1", "a2", "a3"]);
     }
 
     /// A seal round-trips, and each mismatch is named: protocol first, then map, then run.
