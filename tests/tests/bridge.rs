@@ -216,37 +216,10 @@ fn two_run_sh_as_two_hosts() {
     let port = free_port();
     let listen = format!("tcp/127.0.0.1:{port}");
     let (here, there) = (unique_prefix("hosts-l"), unique_prefix("hosts-a"));
-    let script = tests::run_script_path();
-    let learner_host = Process::start_program(
-        Path::new("bash"),
-        &[
-            script.to_str().unwrap(),
-            "--bin-dir",
-            &bin,
-            "--run-dir",
-            dir.to_str().unwrap(),
-            "--prefix",
-            &here,
-            "--map",
-            "tiny-2n",
-            "--method",
-            "gdan",
-            "--actors",
-            "0",
-            "--listen",
-            &listen,
-            "--updates",
-            "400",
-            "--warmup",
-            "20",
-            "--capacity",
-            "500",
-            "--checkpoint-every",
-            "1000",
-            "--eval-episodes",
-            "10",
-            "--no-dashboard",
-        ],
+    let learner_host = learner_host(
+        &["bash"],
+        (&dir, &here, &listen, "400"),
+        &[],
         &scratch.path().join("learner-host.log"),
     );
     wait_for("the learner host to listen", LONG, || {
@@ -271,21 +244,9 @@ fn two_run_sh_as_two_hosts() {
         let out = tests::run_script(&args);
         tests::assert_one_line_error(&out, 2, expect, expect);
     }
-    let mut actor_host = Process::start_program(
-        Path::new("bash"),
-        &[
-            script.to_str().unwrap(),
-            "--bin-dir",
-            &bin,
-            "--map",
-            "tiny-2n",
-            "--actors",
-            "2",
-            "--connect",
-            &listen,
-            "--prefix",
-            &there,
-        ],
+    let mut actor_host = start_script(
+        &["bash"],
+        &actor_host_args(&bin, &listen, &there, &[]),
         &scratch.path().join("actor-host.log"),
     );
     // Once the remote actors train the learner, the actor host's bridge is killed with SIGKILL:
