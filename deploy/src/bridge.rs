@@ -679,6 +679,14 @@ fn serve_latest(session: &zenoh::Session, side: &LearnerSide, ours: &Seal) -> Re
         .map_err(zerr("weights queryable"))?;
     let mut next_actor_id = side.local_actors;
     let mut newest_weights: Option<Vec<u8>> = None;
+    // Why actor hosts were turned away, each said here once (their own side says it too).
+    let mut turned_away = BTreeSet::new();
+    let run = format!("{:016x}", ours.run_id);
+    let mut turn_away = |why: &str| {
+        if turned_away.insert(why.to_owned()) {
+            warn!("turned an actor host away: {why}; said once per reason");
+        }
+    };
     loop {
         if node.wait(Duration::ZERO).is_err() {
             return Ok(());
@@ -718,26 +726,37 @@ fn serve_latest(session: &zenoh::Session, side: &LearnerSide, ours: &Seal) -> Re
         while let Ok(Some(query)) = q_run.try_recv() {
             let params = query.parameters();
             // A host of another map or run is told who this is, and reserves nothing.
-            let fits = params.get("map") == Some(ours.map.as_str())
-                && params.get("run").is_none_or(|r| {
-                    r == format!("{:016x}", ours.run_id) || r == format!("{:016x}", 0)
-                });
+            let other = match (params.get("map"), params.get("run")) {
+                (map, _) if map != Some(ours.map.as_str()) => Some(format!(
+                    "it was started for {}, this run trains {}",
+                    map.unwrap_or("no map"),
+                    ours.map
+                )),
+                (_, Some(r)) if r != run && r != format!("{:016x}", 0) => {
+                    Some(format!("it asked for run {r}, this is run {run}"))
+                }
+                _ => None,
+            };
+            if let Some(why) = &other {
+                turn_away(why);
+            }
             let asked: u32 = params
                 .get("actors")
                 .and_then(|n| n.parse().ok())
-                .filter(|_| fits)
+                .filter(|_| other.is_none())
                 .unwrap_or(0);
             if next_actor_id + asked > MAX_ACTORS as u32 {
                 let why = format!(
                     "{REFUSAL} {} more actors, not {asked} ({MAX_ACTORS} at most)",
                     MAX_ACTORS as u32 - next_actor_id
                 );
+                turn_away(&why);
                 let _ = query.reply_err(why).wait();
                 continue;
             }
             let announce = Announce {
                 version: ours.version,
-                run_id: format!("{:016x}", ours.run_id),
+                run_id: run.clone(),
                 map: ours.map.clone(),
                 method: side.method.clone(),
                 seed: side.seed,

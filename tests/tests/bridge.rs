@@ -75,7 +75,7 @@ fn actors_on_another_host_train_the_learner_through_zenoh() {
     let mut learner_args = common.to_vec();
     learner_args.extend(["--updates", "200", "--checkpoint-every", "1000"]);
     let mut learner = Process::start("learner", &learner_args, &log("learner"));
-    let _learner_bridge = Process::start(
+    let learner_bridge = Process::start(
         "bridge",
         &[
             "learner", "--listen", &listen, "--prefix", &here, "--run-id", RUN_ID, "--map",
@@ -124,6 +124,15 @@ fn actors_on_another_host_train_the_learner_through_zenoh() {
             err.contains(expect) && err.trim().lines().count() == 1,
             "expected one line with `{expect}`: {err}"
         );
+    }
+    // The learner host says whom it turned away, too.
+    for expect in [
+        "turned an actor host away: it was started for studio, this run trains tiny-2n",
+        "turned an actor host away: it asked for run 00000000000000aa, this is run 00000000000b71d6",
+    ] {
+        wait_for(expect, LONG, || {
+            learner_bridge.log().contains(expect).then_some(())
+        });
     }
 
     let bridge = actor_bridge(port, &there, &[], &log("bridge-actors"));
