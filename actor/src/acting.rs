@@ -97,6 +97,42 @@ struct Progress {
     blocked_s: f64,
 }
 
+/// One progress line: rates over the time since `since`, the cost of inference (and of NGU's
+/// bonus when `ngu`), and the storage's warm-up while it lasts.
+fn progress_line(
+    progress: &Progress,
+    since: Instant,
+    weights_version: u64,
+    ngu: bool,
+    dist: &QueryingDistribution,
+) -> String {
+    let secs = since.elapsed().as_secs_f64();
+    let per_step = |s: f64| 1e3 * s / progress.inferences.max(1) as f64;
+    let bonus = if ngu {
+        format!(", NGU bonus {:.2} ms/step", per_step(progress.bonus_s))
+    } else {
+        String::new()
+    };
+    let warm_up = if dist.warming_up != 0 {
+        format!(
+            " (warming up: {} of {} goal states)",
+            dist.goal_states, dist.warmup_goal_states
+        )
+    } else {
+        String::new()
+    };
+    format!(
+        "{:.1} episodes/s, {:.0} steps/s, training success {:.1}% of {}, weights version \
+         {weights_version}, inference {:.2} ms/step{bonus}, waited {:.1} s{warm_up}",
+        progress.episodes as f64 / secs,
+        progress.steps as f64 / secs,
+        100.0 * progress.successes as f64 / progress.policy_episodes.max(1) as f64,
+        progress.policy_episodes,
+        per_step(progress.inference_s),
+        progress.blocked_s,
+    )
+}
+
 /// NGU's networks and the actor's running statistics of the bonus.
 struct NguActing {
     nets: Ngu,
@@ -277,7 +313,7 @@ pub fn run(options: ActOptions) -> Result<()> {
 
     let mut refused_querying = Refusals::new("querying distribution");
     let mut refused_weights = Refusals::new("weights message");
-    loop {
+    'acting: loop {
         if ports.node.wait(Duration::ZERO).is_err() {
             break;
         }
@@ -457,42 +493,27 @@ pub fn run(options: ActOptions) -> Result<()> {
         for (k, outcome) in ended {
             match finish(&ports, &options, &mut slots[k], outcome, &mut progress) {
                 Ok(()) => {}
-                Err(Ended::Stopped) => return Ok(()),
+                Err(Ended::Stopped) => break 'acting,
                 Err(Ended::SendFailed(why)) => bail!(why),
             }
         }
 
         if since.elapsed() >= Duration::from_secs(5) {
-            let secs = since.elapsed().as_secs_f64();
-            let bonus = if ngu.is_some() {
-                format!(
-                    ", NGU bonus {:.2} ms/step",
-                    1e3 * progress.bonus_s / progress.inferences.max(1) as f64
-                )
-            } else {
-                String::new()
-            };
             info!(
-                "{:.1} episodes/s, {:.0} steps/s, training success {:.1}% of {}, weights \
-                 version {weights_version}, inference {:.2} ms/step{bonus}, waited {:.1} s{}",
-                progress.episodes as f64 / secs,
-                progress.steps as f64 / secs,
-                100.0 * progress.successes as f64 / progress.policy_episodes.max(1) as f64,
-                progress.policy_episodes,
-                1e3 * progress.inference_s / progress.inferences.max(1) as f64,
-                progress.blocked_s,
-                if dist.warming_up != 0 {
-                    format!(
-                        " (warming up: {} of {} goal states)",
-                        dist.goal_states, dist.warmup_goal_states
-                    )
-                } else {
-                    String::new()
-                }
+                "{}",
+                progress_line(&progress, since, weights_version, ngu.is_some(), &dist)
             );
             progress = Progress::default();
             since = Instant::now();
         }
+    }
+    // What the last interval did, so that a run shorter than one interval says it too.
+    if let (Some(dist), true) = (&distribution, progress.steps > 0) {
+        info!(
+            "{} (the last {:.1} s)",
+            progress_line(&progress, since, weights_version, ngu.is_some(), dist),
+            since.elapsed().as_secs_f64()
+        );
     }
     info!("actor {} stopped", options.actor_id);
     Ok(())
