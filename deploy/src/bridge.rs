@@ -435,14 +435,22 @@ struct Traffic {
     refused: u64,
 }
 
-/// Says a refused message once per reason and sender kind, counting the rest.
+/// Says a refused message (or a turned-away host) once per reason and sender kind.
 #[derive(Default)]
 struct Refused(BTreeSet<String>);
 
 impl Refused {
     fn say(&mut self, what: &str, why: &str) {
-        if self.0.insert(format!("{what}: {why}")) {
-            warn!("refused a {what} of {why}; such messages are dropped, not mixed in");
+        self.once(format!(
+            "refused a {what} of {why}; such messages are dropped, not mixed in"
+        ));
+    }
+
+    /// Warns with `line` unless it was said before.
+    fn once(&mut self, line: String) {
+        if !self.0.contains(&line) {
+            warn!("{line}");
+            self.0.insert(line);
         }
     }
 }
@@ -680,13 +688,13 @@ fn serve_latest(session: &zenoh::Session, side: &LearnerSide, ours: &Seal) -> Re
     let mut next_actor_id = side.local_actors;
     let mut newest_weights: Option<Vec<u8>> = None;
     // Why actor hosts were turned away, each said here once (their own side says it too).
-    let mut turned_away = BTreeSet::new();
-    let run = format!("{:016x}", ours.run_id);
+    let mut turned_away = Refused::default();
     let mut turn_away = |why: &str| {
-        if turned_away.insert(why.to_owned()) {
-            warn!("turned an actor host away: {why}; said once per reason");
-        }
+        turned_away.once(format!(
+            "turned an actor host away: {why}; said once per reason"
+        ))
     };
+    let run = format!("{:016x}", ours.run_id);
     loop {
         if node.wait(Duration::ZERO).is_err() {
             return Ok(());
