@@ -41,9 +41,15 @@ pub struct Flags {
     /// Episodes each actor plays side by side (default 1).
     #[arg(long)]
     pub envs: Option<u32>,
-    /// Threads of the learner's matrix products (default 1).
+    /// Threads of the learner's matrix products (default 1; with more than one gradient
+    /// worker each worker has one).
     #[arg(long)]
     pub learner_threads: Option<u32>,
+    /// Gradient workers of the learner: episodes' gradients computed side by side, applied one
+    /// by one in the order taken, as A3C's workers do (default: one per core; 1 with --device
+    /// cuda).
+    #[arg(long)]
+    pub gradient_workers: Option<u32>,
     /// Where the learner trains: cpu (default) or cuda (the learner `deploy/cuda.sh build`
     /// makes).
     #[arg(long)]
@@ -144,6 +150,8 @@ pub struct RunConfig {
     pub envs: u32,
     /// Learner threads.
     pub learner_threads: u32,
+    /// The learner's gradient workers.
+    pub gradient_workers: u32,
     /// `cpu` or `cuda`.
     pub device: String,
     /// The clip, as the learner takes it (`off` or a number).
@@ -230,6 +238,16 @@ fn keep<T: PartialEq + std::fmt::Display>(
 }
 
 /// A setting a resumed run may change: the flag wins, else the run's last value.
+/// The learner's gradient workers when none are asked for: one per core on the CPU (measured on
+/// 2 cores in docs/performance.md), one on a GPU.
+pub fn default_gradient_workers(cores: usize, device: &str) -> u32 {
+    if device == "cuda" {
+        1
+    } else {
+        cores.clamp(1, 64) as u32
+    }
+}
+
 fn may_change<T: PartialEq + std::fmt::Display + Clone>(
     flag: &str,
     given: Option<T>,
@@ -388,6 +406,31 @@ impl RunConfig {
         if device != "cpu" && device != "cuda" {
             return Err(format!("--device takes cpu or cuda, not `{device}`"));
         }
+        let gradient_workers = may_change(
+            "gradient workers",
+            flags.gradient_workers,
+            // A run from before the field trained with one.
+            r.map(|m| m.gradient_workers.unwrap_or(1)),
+            default_gradient_workers(cores, &device),
+            &mut changes,
+        );
+        if !(1..=64).contains(&gradient_workers) {
+            return Err(format!(
+                "--gradient-workers must be between 1 and 64 (got {gradient_workers})"
+            ));
+        }
+        if gradient_workers > 1 && device == "cuda" {
+            return Err(format!(
+                "--gradient-workers {gradient_workers} needs --device cpu: the GPU learner keeps \
+                 one worker (the device computes in parallel already)"
+            ));
+        }
+        if gradient_workers > 1 && learner_threads > 1 {
+            return Err(format!(
+                "--learner-threads {learner_threads} is for one gradient worker: with \
+                 --gradient-workers {gradient_workers} each worker computes on one thread"
+            ));
+        }
         let checkpoint_every = may_change(
             "checkpoint every",
             flags.checkpoint_every,
@@ -434,6 +477,7 @@ impl RunConfig {
             actors,
             envs,
             learner_threads,
+            gradient_workers,
             device,
             max_grad_norm,
             checkpoint_every,
@@ -486,6 +530,7 @@ impl RunConfig {
                 ("--seed", self.seed.to_string()),
                 ("--max-grad-norm", self.max_grad_norm.clone()),
                 ("--device", self.device.clone()),
+                ("--gradient-workers", self.gradient_workers.to_string()),
             ]
             .into_iter()
             .flat_map(|(k, v)| [k.to_string(), v]),
@@ -605,6 +650,7 @@ mod tests {
             updates: c.updates,
             wall_clock: "none".into(),
             learner_threads: c.learner_threads,
+            gradient_workers: Some(c.gradient_workers),
             max_grad_norm: c.max_grad_norm.clone(),
             device: c.device.clone(),
             checkpoint_every: Some(c.checkpoint_every),
@@ -640,6 +686,9 @@ mod tests {
         );
         assert_eq!(c.learner_bin, PathBuf::from("bin/learner"));
         assert_eq!(fresh(&["--actors-per-core", "3"]).unwrap().actors, 6);
+        // One gradient worker per core on the CPU, one on a GPU.
+        assert_eq!(c.gradient_workers, 2);
+        assert_eq!(fresh(&["--device", "cuda"]).unwrap().gradient_workers, 1);
     }
 
     #[test]
@@ -660,6 +709,18 @@ mod tests {
             ),
             (&["--prefix", "a/b"], "invalid run prefix `a/b`"),
             (&["--device", "tpu"], "--device takes cpu or cuda"),
+            (
+                &["--gradient-workers", "0"],
+                "--gradient-workers must be between 1 and 64",
+            ),
+            (
+                &["--gradient-workers", "2", "--device", "cuda"],
+                "the GPU learner keeps one worker",
+            ),
+            (
+                &["--gradient-workers", "2", "--learner-threads", "2"],
+                "each worker computes on one thread",
+            ),
             (&["--resume"], "needs its manifest"),
         ] {
             let e = fresh(args).unwrap_err();
@@ -740,6 +801,7 @@ mod tests {
     fn a_manifest_without_the_later_fields_resumes_with_the_flags_or_the_defaults() {
         let mut m = manifest_of(&fresh(&["--run-dir", "runs/a"]).unwrap());
         (m.capacity, m.warmup, m.checkpoint_every) = (None, None, None);
+        m.gradient_workers = None;
         let flags = flags(&[
             "--resume",
             "--run-dir",
@@ -752,6 +814,8 @@ mod tests {
             (c.checkpoint_every, c.capacity, c.warmup),
             (10_000, 100_000, 1_000)
         );
+        // It trained with one gradient worker, and goes on with one.
+        assert_eq!(c.gradient_workers, 1);
     }
 
     #[test]
@@ -762,7 +826,7 @@ mod tests {
             learner,
             "run --run-dir d --prefix p --run-id 00000000000000ab --map studio-2n2h --method lsa \
              --updates 400000 --checkpoint-every 5000 --seed 3 --max-grad-norm off --device cpu \
-             --resume"
+             --gradient-workers 2 --resume"
         );
         assert_eq!(
             c.actor_args(1).join(" "),

@@ -138,6 +138,7 @@ pub fn manifest(config: &RunConfig, before: Option<&RunManifest>, cores: usize) 
         machine: machine.clone(),
         actors: config.actors,
         learner_threads: config.learner_threads,
+        gradient_workers: Some(config.gradient_workers),
         device: config.device.clone(),
         updates: config.updates,
     });
@@ -154,6 +155,7 @@ pub fn manifest(config: &RunConfig, before: Option<&RunManifest>, cores: usize) 
             .as_ref()
             .map_or("none".to_string(), |w| w.0.clone()),
         learner_threads: config.learner_threads,
+        gradient_workers: Some(config.gradient_workers),
         max_grad_norm: config.max_grad_norm.clone(),
         device: config.device.clone(),
         checkpoint_every: Some(config.checkpoint_every),

@@ -44,6 +44,7 @@ impl ActorHost {
             ("--updates", flags.updates.is_some()),
             ("--wall-clock", flags.wall_clock.is_some()),
             ("--learner-threads", flags.learner_threads.is_some()),
+            ("--gradient-workers", flags.gradient_workers.is_some()),
             ("--device", flags.device.is_some()),
             ("--max-grad-norm", flags.max_grad_norm.is_some()),
             ("--checkpoint-every", flags.checkpoint_every.is_some()),

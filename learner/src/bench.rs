@@ -23,6 +23,7 @@ use serde_json::{Value, json};
 
 use crate::optim::AmsGradConfig;
 use crate::train::{Episode, SupconBatch, Trainer};
+use crate::workers::{GradientWorkers, OwnedEpisode, Work};
 use model::SeededInit;
 use model::ngu::{EMBED_CHANNELS, EMBEDDING, INVERSE_HIDDEN, RND_CHANNELS, RND_HIDDEN, RND_OUT};
 use model::runtime::DeviceKind;
@@ -46,6 +47,10 @@ pub struct BenchConfig {
     pub json: bool,
     /// Where the maths runs.
     pub device: DeviceKind,
+    /// Measure these gradient-worker counts instead (CPU only).
+    pub gradient_workers: Option<Vec<usize>>,
+    /// Rounds of the gradient-worker benchmark, the counts in turn.
+    pub rounds: usize,
 }
 
 /// FLOPs of the network's pieces, counted from its shapes.
@@ -403,8 +408,144 @@ pub fn run_child(reps: usize, kind: DeviceKind) -> anyhow::Result<Value> {
     }))
 }
 
+/// Updates of the gradient-worker benchmark per worker and repetition.
+const UPDATES_PER_WORKER: usize = 4;
+
+/// The gradient workers' rate in this process (`workers` of them, each on one thread when
+/// more than one): the benchmark's combined update over and over, handed out and applied as
+/// `learner run` does, after one round of warm-up; as JSON.
+pub fn run_workers_child(reps: usize, workers: usize) -> anyhow::Result<Value> {
+    let device = Device::Cpu;
+    let policy = Policy::new(&ModelConfig::paper(4), SeededInit::var_builder(1, &device))?;
+    let mut trainer = Trainer::new(policy, AmsGradConfig::default());
+    let data = Data::new(&device)?;
+    let work = || Work {
+        episodes: vec![OwnedEpisode {
+            stacks: data.stacks.clone(),
+            instruction: 1,
+            actions: data.actions.clone(),
+            rewards: data.rewards.clone(),
+        }],
+        supcon: Some((data.goals.clone(), data.labels.clone())),
+    };
+    let mut pool = GradientWorkers::new(workers, &trainer)?;
+    let mut version = 1;
+    pool.run_all(&mut trainer, &mut version, (0..workers).map(|_| work()))?;
+    let n = reps * UPDATES_PER_WORKER * workers;
+    let start = Instant::now();
+    let first = version;
+    let versions = pool.run_all(&mut trainer, &mut version, (0..n).map(|_| work()))?;
+    let seconds = start.elapsed().as_secs_f64();
+    let staleness: u64 = versions
+        .iter()
+        .enumerate()
+        .map(|(j, &v)| first + j as u64 - v)
+        .sum();
+    Ok(json!({
+        "workers": workers,
+        "threads": candle_core::utils::get_num_threads(),
+        "updates": n,
+        "seconds": seconds,
+        "per_s": n as f64 / seconds,
+        "staleness_mean": staleness as f64 / n as f64,
+    }))
+}
+
+/// The gradient-worker table: each count in its own child process, `rounds` rounds in
+/// turn (the machine's noise falls on every count alike), the median rate of each, and its
+/// ratio to one worker's measured in the same run.
+fn run_workers(config: &BenchConfig, counts: &[usize]) -> anyhow::Result<String> {
+    let exe = std::env::current_exe().context("finding the learner binary")?;
+    let mut rates: Vec<Vec<f64>> = vec![Vec::new(); counts.len()];
+    let mut staleness = vec![0.0; counts.len()];
+    for _ in 0..config.rounds {
+        for (i, &k) in counts.iter().enumerate() {
+            let output = Command::new(&exe)
+                .args(["bench", "--child", "--reps", &config.reps.to_string()])
+                .args(["--gradient-workers", &k.to_string()])
+                .env("RAYON_NUM_THREADS", "1")
+                .output()
+                .with_context(|| format!("starting {}", exe.display()))?;
+            if !output.status.success() {
+                anyhow::bail!(
+                    "the {k}-worker benchmark failed: {}",
+                    String::from_utf8_lossy(&output.stderr).trim()
+                );
+            }
+            let report: Value = serde_json::from_slice(&output.stdout)
+                .with_context(|| format!("reading the {k}-worker benchmark's report"))?;
+            rates[i].push(report["per_s"].as_f64().unwrap_or(f64::NAN));
+            staleness[i] = report["staleness_mean"].as_f64().unwrap_or(f64::NAN);
+        }
+    }
+    let median = |v: &[f64]| {
+        let mut v = v.to_vec();
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let medians: Vec<f64> = rates.iter().map(|r| median(r)).collect();
+    let base = counts.iter().position(|&k| k == 1).map(|i| medians[i]);
+    let rows: Vec<Value> = counts
+        .iter()
+        .enumerate()
+        .map(|(i, &k)| {
+            json!({
+                "workers": k,
+                "per_s": medians[i],
+                "rounds": rates[i],
+                "of_one_worker": base.map(|b| medians[i] / b),
+                "staleness_mean": staleness[i],
+            })
+        })
+        .collect();
+    if config.json {
+        return Ok(serde_json::to_string_pretty(&json!({
+            "reps": config.reps,
+            "rounds": config.rounds,
+            "cores": std::thread::available_parallelism().map_or(1, |n| n.get()),
+            "gradient_workers": rows,
+        }))?);
+    }
+    let mut out = format!(
+        "learner bench: gradient workers (each on 1 thread), combined update (A3C T={EPISODE_STEPS} \
+         + SupCon {SUPCON_BATCH}), median of {} rounds of {} updates per worker, {} cores\n",
+        config.rounds,
+        config.reps * UPDATES_PER_WORKER,
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    );
+    out.push_str(&format!(
+        "{:>7}  {:>9} {:>10} {:>11} {:>10}  {}\n",
+        "workers", "updates/s", "ms/update", "of 1 worker", "staleness", "rounds (updates/s)"
+    ));
+    for row in &rows {
+        let f = |v: &Value| v.as_f64().unwrap_or(f64::NAN);
+        let rounds: Vec<String> = row["rounds"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .map(|r| format!("{:.1}", f(r)))
+            .collect();
+        out.push_str(&format!(
+            "{:>7}  {:>9.1} {:>10.2} {:>10.2}× {:>10.2}  {}\n",
+            row["workers"],
+            f(&row["per_s"]),
+            1e3 / f(&row["per_s"]),
+            f(&row["of_one_worker"]),
+            f(&row["staleness_mean"]),
+            rounds.join(" "),
+        ));
+    }
+    Ok(out)
+}
+
 /// Runs one child per thread count and returns the report: a table, or JSON.
 pub fn run(config: &BenchConfig) -> anyhow::Result<String> {
+    if let Some(counts) = &config.gradient_workers {
+        if config.device != DeviceKind::Cpu {
+            anyhow::bail!("--gradient-workers measures the CPU learner (a GPU keeps one worker)");
+        }
+        return run_workers(config, counts);
+    }
     let exe = std::env::current_exe().context("finding the learner binary")?;
     let mut reports = Vec::new();
     for &threads in &config.threads {

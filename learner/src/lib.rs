@@ -1,6 +1,7 @@
 //! The L-SA learner's library: the losses of the paper's network ([`loss`]), the AMSGrad
 //! optimiser with gradient clipping ([`optim`]), one optimizer step over episodes and a SupCon
-//! batch ([`train`]), checkpoints ([`checkpoint`]), the process of a training run
+//! batch ([`train`]), K gradient workers computing updates side by side ([`workers`]),
+//! checkpoints ([`checkpoint`]), the process of a training run
 //! ([`process`]) and the speed benchmark ([`bench`](mod@bench)).
 //!
 //! The network itself, with its fused CPU ops, is the `model` crate's. This crate owns the
@@ -13,3 +14,4 @@ pub mod loss;
 pub mod optim;
 pub mod process;
 pub mod train;
+pub mod workers;

@@ -25,7 +25,8 @@ enum Cmd {
     /// Learn in a training run: rollouts in, SupCon batches from the daemon, weights out
     /// (until the budget: exit status 0; or SIGINT or SIGTERM: 130, after a checkpoint).
     Run(RunArgs),
-    /// Measure update and inference speed on 1 and 2 threads, next to a plain matmul.
+    /// Measure update and inference speed on 1 and 2 threads, next to a plain matmul; or,
+    /// with --gradient-workers, the rate of K gradient workers against one.
     Bench {
         /// Print JSON instead of a table.
         #[arg(long)]
@@ -42,6 +43,13 @@ enum Cmd {
         /// Where the maths runs: `cpu`, or `cuda` (GPU 0, checked against the CPU as well).
         #[arg(long, default_value = "cpu")]
         device: DeviceKind,
+        /// Measure the rate of these gradient-worker counts instead (e.g. 1,2,4), each on one
+        /// thread per worker, against one worker in the same run.
+        #[arg(long, value_delimiter = ',', value_parser = clap::value_parser!(u64).range(1..=64))]
+        gradient_workers: Option<Vec<u64>>,
+        /// Rounds of the gradient-worker measurement (the counts in turn).
+        #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..))]
+        rounds: u32,
     },
 }
 
@@ -74,6 +82,12 @@ struct RunArgs {
     /// Episodes folded into one optimizer step.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=64))]
     episodes_per_step: u64,
+    /// Gradient workers: K episodes' gradients computed side by side, each on the newest
+    /// weights when it was taken, applied as one AMSGrad step each in the order taken (A3C's
+    /// workers; staleness at most K - 1). With K > 1 each worker computes on one thread
+    /// (RAYON_NUM_THREADS is set to 1). `--device cuda` keeps one: the GPU is parallel already.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=64))]
+    gradient_workers: u64,
     /// Clip each optimizer step's gradient to this global norm, or `off` (the default): with
     /// one episode per step the paper's 10 shrinks successful episodes most (see
     /// docs/learning-check).
@@ -118,6 +132,13 @@ fn learner_options(args: RunArgs) -> Result<(LearnerOptions, bool), String> {
     proto::methods::check_method(&args.method)?;
     proto::ServiceNames::new(&args.prefix).map_err(|e| e.to_string())?;
     let max_grad_norm = parse_max_grad_norm(&args.max_grad_norm)?;
+    if args.gradient_workers > 1 && args.device != DeviceKind::Cpu {
+        return Err(format!(
+            "--gradient-workers {} needs --device cpu: on a GPU the learner keeps one worker \
+             (the device computes in parallel already)",
+            args.gradient_workers
+        ));
+    }
     Ok((
         LearnerOptions {
             run_dir: args.run_dir,
@@ -128,6 +149,7 @@ fn learner_options(args: RunArgs) -> Result<(LearnerOptions, bool), String> {
             ngu: proto::methods::uses_ngu(&args.method),
             supcon_batch: args.supcon_batch as usize,
             episodes_per_step: args.episodes_per_step as usize,
+            gradient_workers: args.gradient_workers as usize,
             max_grad_norm,
             updates: args.updates,
             checkpoint_every: args.checkpoint_every,
@@ -148,6 +170,10 @@ fn run(args: RunArgs) -> ExitCode {
             return ExitCode::from(2);
         }
     };
+    if options.gradient_workers > 1 {
+        // SAFETY: no other thread exists yet (the command line is all that ran).
+        unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
+    }
     tracing_subscriber::fmt()
         .with_target(false)
         .with_ansi(std::io::stdout().is_terminal())
@@ -192,6 +218,16 @@ fn main() -> ExitCode {
         Cmd::Run(args) => return run(args),
         Cmd::Bench {
             reps,
+            gradient_workers: Some(counts),
+            child: true,
+            ..
+        } => match counts.as_slice() {
+            [k] => bench::run_workers_child(reps as usize, *k as usize)
+                .map(|report| report.to_string()),
+            _ => Err(anyhow::anyhow!("a child measures one worker count")),
+        },
+        Cmd::Bench {
+            reps,
             device,
             child: true,
             ..
@@ -201,12 +237,17 @@ fn main() -> ExitCode {
             reps,
             threads,
             device,
+            gradient_workers,
+            rounds,
             child: false,
         } => bench::run(&BenchConfig {
             reps: reps as usize,
             threads,
             json,
             device,
+            gradient_workers: gradient_workers
+                .map(|counts| counts.into_iter().map(|k| k as usize).collect()),
+            rounds: rounds as usize,
         }),
     };
     match result {

@@ -2,14 +2,16 @@
 //!
 //! It takes every rollout waiting in shared memory, copies each out once (into the tensor the
 //! network reads) and checks it; every `episodes_per_step` episodes it asks the storage daemon
-//! for a SupCon batch (the daemon learns the update count from the request), makes one
-//! optimizer step and publishes the new weights with their version and update count. Updates
-//! are counted in episodes (SPEC §4). Checkpoints are written every `checkpoint_every`
+//! for a SupCon batch (the daemon learns the update count from the request) and hands both to
+//! a free gradient worker ([`crate::workers`]) with the newest weights; each gradient that
+//! comes back, in the order handed out, is one optimizer step, and the new weights are
+//! published with their version and update count. Updates are counted in episodes (SPEC §4). Checkpoints are written every `checkpoint_every`
 //! updates, at the budget and on SIGINT/SIGTERM; `learner.csv` gets a row every 5 s.
 
 use std::collections::BTreeSet;
 use std::fs::File;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use anyhow::{Context, Result, anyhow, bail};
@@ -34,7 +36,8 @@ use tracing::{info, warn};
 use crate::checkpoint::{self, Counters};
 use crate::loss::NGU_BETA;
 use crate::optim::AmsGradConfig;
-use crate::train::{Episode, SupconBatch, Trainer, UpdateStats};
+use crate::train::{Trainer, UpdateStats};
+use crate::workers::{Computed, GradientWorkers, OwnedEpisode, Work};
 use model::runtime::DeviceKind;
 use model::{ModelConfig, Ngu, Policy, SeededInit};
 
@@ -57,6 +60,9 @@ pub struct LearnerOptions {
     pub supcon_batch: usize,
     /// Episodes folded into one optimizer step.
     pub episodes_per_step: usize,
+    /// Gradient workers: updates computed side by side, applied one by one in the order
+    /// their episodes were taken (1: in the learner thread).
+    pub gradient_workers: usize,
     /// Clip each step's gradient to this global norm (`None`, the default: no clip; the
     /// paper's 10 with `--max-grad-norm 10`).
     pub max_grad_norm: Option<f64>,
@@ -183,16 +189,20 @@ fn resume_from_newest_good(
 
 /// One rollout copied out of shared memory.
 struct Copied {
-    stacks: Tensor,
-    instruction: u32,
-    actions: Vec<u8>,
-    /// What the learner trains on: the rewards, plus β times the intrinsic rewards with NGU.
-    rewards: Vec<f32>,
+    /// What the learner trains on; its rewards are the rollout's plus β times the intrinsic
+    /// rewards with NGU.
+    episode: OwnedEpisode,
+    taken: Taken,
+}
+
+/// What the learner counts of an episode once its update is applied.
+struct Taken {
     /// The episode's intrinsic rewards summed (before β; 0 without NGU).
     intrinsic: f64,
     behaviour_version: u64,
     success: bool,
     actor_id: u32,
+    steps: u64,
 }
 
 /// Copies a rollout of this build and run out (with `ngu`, adding β times its intrinsic
@@ -242,14 +252,19 @@ fn copy_rollout(
         r.rewards[..steps].to_vec()
     };
     Ok(Copied {
-        stacks,
-        instruction: r.instruction,
-        actions: r.actions[..steps].to_vec(),
-        rewards,
-        intrinsic: intrinsic.iter().map(|&v| f64::from(v)).sum(),
-        behaviour_version: r.behaviour_version,
-        success: Outcome::from_code(r.outcome) == Some(Outcome::Success),
-        actor_id: r.actor_id,
+        episode: OwnedEpisode {
+            stacks,
+            instruction: r.instruction,
+            actions: r.actions[..steps].to_vec(),
+            rewards,
+        },
+        taken: Taken {
+            intrinsic: intrinsic.iter().map(|&v| f64::from(v)).sum(),
+            behaviour_version: r.behaviour_version,
+            success: Outcome::from_code(r.outcome) == Some(Outcome::Success),
+            actor_id: r.actor_id,
+            steps: steps as u64,
+        },
     })
 }
 
@@ -263,11 +278,64 @@ struct Interval {
     supcon_steps: u64,
     lag_sum: u64,
     lag_max: u64,
+    /// Over the updates: the version applied to minus the version computed on.
+    staleness_sum: u64,
+    staleness_max: u64,
     successes: u64,
     update_s: f64,
     intrinsic: f64,
     /// The actors whose episodes were trained on.
     actors: BTreeSet<u32>,
+}
+
+impl Interval {
+    /// Adds one update's losses.
+    fn add(&mut self, stats: &UpdateStats) {
+        self.supcon_steps += 1;
+        self.supcon += u64::from(stats.supcon.is_some());
+        let sum = |a: Option<f64>, b: Option<f64>| b.map(|b| a.unwrap_or(0.0) + b).or(a);
+        let s = &mut self.stats;
+        s.total += stats.total;
+        s.policy += stats.policy;
+        s.value += stats.value;
+        s.entropy += stats.entropy;
+        s.supcon = Some(s.supcon.unwrap_or(0.0) + stats.supcon.unwrap_or(0.0));
+        s.grad_norm += stats.grad_norm;
+        s.inverse = sum(s.inverse, stats.inverse);
+        s.rnd = sum(s.rnd, stats.rnd);
+    }
+}
+
+/// Asks the daemon for a SupCon batch at `updates` (it learns the count from the request);
+/// `None` when it does not answer in time (said once, and once when it answers again) or has
+/// fewer than two goal states to give.
+fn supcon_batch(
+    client: &mut DaemonClient,
+    options: &LearnerOptions,
+    updates: u64,
+    device: &Device,
+    silent: &mut bool,
+) -> Result<Option<(Tensor, Vec<u32>)>> {
+    let response = client
+        .request(options.supcon_batch, updates, SUPCON_TIMEOUT)
+        .map_err(anyhow::Error::msg)?;
+    match (&response, *silent) {
+        (None, false) => {
+            warn!("the storage daemon does not answer; training without SupCon");
+            *silent = true;
+        }
+        (Some(_), true) => {
+            info!("the storage daemon answers again; SupCon is back");
+            *silent = false;
+        }
+        _ => {}
+    }
+    let Some(b) = response.filter(|b| b.count >= 2) else {
+        return Ok(None);
+    };
+    let n = b.count as usize;
+    let stacks = Tensor::from_slice(&b.observations[..n * STACK_BYTES], (n, 16, 42, 42), device)?;
+    Ok(Some((stacks, b.labels[..n].to_vec())))
 }
 
 fn write_checkpoint(
@@ -366,8 +434,7 @@ pub fn run(options: LearnerOptions) -> Result<Stopped> {
     } else {
         None
     };
-    let publish = |trainer: &Trainer, counters: &Counters| -> Result<()> {
-        let flat = trainer.export_flat()?;
+    let publish = |flat: &[f32], counters: &Counters| -> Result<()> {
         let mut sample = weights
             .loan_slice_uninit(flat.len())
             .map_err(|e| anyhow!("cannot loan a weights sample: {e:?}"))?;
@@ -380,7 +447,7 @@ pub fn run(options: LearnerOptions) -> Result<Stopped> {
             n_params: flat.len() as u64,
         };
         sample
-            .write_from_slice(&flat)
+            .write_from_slice(flat)
             .send()
             .map_err(|e| anyhow!("cannot publish weights: {e:?}"))?;
         Ok(())
@@ -388,10 +455,21 @@ pub fn run(options: LearnerOptions) -> Result<Stopped> {
     if counters.weights_version == 0 {
         counters.weights_version = 1;
     }
-    publish(&trainer, &counters)?;
+    let mut workers =
+        GradientWorkers::<(Vec<Taken>, f64)>::new(options.gradient_workers, &trainer)?;
+    // With K > 1 workers the newest weights go to them as the snapshot that is also broadcast.
+    let mut snapshot = match workers.need_snapshots() {
+        true => Some(Arc::new(trainer.snapshot(counters.weights_version)?)),
+        false => None,
+    };
+    match &snapshot {
+        Some(s) => publish(&s.flat, &counters)?,
+        None => publish(&trainer.export_flat()?, &counters)?,
+    }
     let mut last_publish = Instant::now();
     info!(
-        "learning {} ({} parameters, SupCon {}{}), {} episode(s) per step, budget {}",
+        "learning {} ({} parameters, SupCon {}{}), {} episode(s) per step, {} gradient \
+         worker(s), budget {}",
         options.map,
         n_params,
         if options.supcon { "on" } else { "off" },
@@ -404,6 +482,7 @@ pub fn run(options: LearnerOptions) -> Result<Stopped> {
             String::new()
         },
         options.episodes_per_step,
+        workers.count(),
         if options.updates == 0 {
             "none".to_string()
         } else {
@@ -411,6 +490,7 @@ pub fn run(options: LearnerOptions) -> Result<Stopped> {
         }
     );
 
+    let eps = options.episodes_per_step;
     let mut pending: Vec<Copied> = Vec::new();
     let mut refused = 0u64;
     let mut refusals = Refusals::new("rollout");
@@ -419,160 +499,164 @@ pub fn run(options: LearnerOptions) -> Result<Stopped> {
     let mut last_connect = Instant::now();
     let mut daemon_silent = false;
     let mut last_checkpoint = counters.updates;
-    let stopped;
-    loop {
-        if node.wait(Duration::ZERO).is_err() {
-            stopped = Stopped::Signal;
-            break;
-        }
-        if options.updates > 0 && counters.updates >= options.updates {
-            stopped = Stopped::Budget;
-            break;
-        }
-        // Take every waiting rollout at once, and no more until they are trained on: each
-        // actor's queue holds one, so the policy lag stays bounded by the actors' queues, and
-        // no actor's queue is served before another's.
-        let mut draining = pending.len() < options.episodes_per_step;
-        while draining {
-            let Some(sample) = rollouts
-                .receive()
-                .map_err(|e| anyhow!("cannot receive a rollout: {e:?}"))?
-            else {
-                draining = false;
-                continue;
-            };
-            // Another build, another run and a malformed rollout are each said on their own.
-            let copied = match sample.payload().check(options.run_id) {
-                Err(e) => Err(refusals.protocol(&e)),
-                Ok(()) => copy_rollout(sample.payload(), n_targets, options.ngu, &device)
-                    .map_err(|why| refusals.content(&why)),
-            };
-            match copied {
-                Ok(c) => {
-                    let r = sample.payload();
-                    trainer.observe(&r.observations[..r.steps as usize * STACK_BYTES])?;
-                    pending.push(c);
-                }
-                Err(line) => {
-                    refused += 1;
-                    if let Some(line) = line {
-                        warn!("{line} ({refused} refused so far)");
-                    }
-                }
+    // Set at a signal or the budget; the loop ends once the gradients out are applied.
+    let mut stopping: Option<Stopped> = None;
+    let stopped = loop {
+        if stopping.is_none() {
+            if node.wait(Duration::ZERO).is_err() {
+                stopping = Some(Stopped::Signal);
+            } else if options.updates > 0 && counters.updates >= options.updates {
+                stopping = Some(Stopped::Budget);
             }
         }
-        if last_connect.elapsed() >= Duration::from_secs(1) {
-            // Late-joining actors get the newest weights from the history at once.
-            let _ = weights.update_connections();
-            last_connect = Instant::now();
-        }
-        if pending.len() < options.episodes_per_step {
-            if node.wait(Duration::from_micros(500)).is_err() {
-                stopped = Stopped::Signal;
-                break;
-            }
-            continue;
-        }
-        let batch: Vec<Copied> = pending.drain(..options.episodes_per_step).collect();
-        let started = Instant::now();
-        let response = match &mut daemon {
-            Some(client) => {
-                let r = client
-                    .request(options.supcon_batch, counters.updates, SUPCON_TIMEOUT)
-                    .map_err(anyhow::Error::msg)?;
-                match (&r, daemon_silent) {
-                    (None, false) => {
-                        warn!("the storage daemon does not answer; training without SupCon");
-                        daemon_silent = true;
-                    }
-                    (Some(_), true) => {
-                        info!("the storage daemon answers again; SupCon is back");
-                        daemon_silent = false;
-                    }
-                    _ => {}
-                }
-                r.filter(|b| b.count >= 2)
-            }
-            None => None,
-        };
-        let supcon_stacks = match &response {
-            Some(b) => Some(Tensor::from_slice(
-                &b.observations[..b.count as usize * STACK_BYTES],
-                (b.count as usize, 16, 42, 42),
-                &device,
-            )?),
-            None => None,
-        };
-        let labels: Vec<u32> = response
-            .as_ref()
-            .map(|b| b.labels[..b.count as usize].to_vec())
-            .unwrap_or_default();
-        drop(response);
-        let episodes: Vec<Episode> = batch
-            .iter()
-            .map(|c| Episode {
-                stacks: &c.stacks,
-                instruction: c.instruction,
-                actions: &c.actions,
-                rewards: &c.rewards,
-            })
-            .collect();
-        let supcon = supcon_stacks.as_ref().map(|stacks| SupconBatch {
-            stacks,
-            labels: &labels,
-        });
-        let stats = trainer.update(&episodes, supcon.as_ref())?;
-        counters.updates += batch.len() as u64;
-        counters.episodes += batch.len() as u64;
-        for c in &batch {
-            let lag = counters.weights_version.saturating_sub(c.behaviour_version);
-            interval.lag_sum += lag;
-            interval.lag_max = interval.lag_max.max(lag);
-            interval.successes += u64::from(c.success);
-            interval.steps += c.actions.len() as u64;
-            interval.intrinsic += c.intrinsic;
-            interval.actors.insert(c.actor_id);
-        }
-        counters.weights_version += 1;
-        // On the CPU every update is broadcast. A GPU learner can step far more often than
-        // actors start episodes (they take new weights per episode), so its weights come to the
-        // host at most every BROADCAST_EVERY_GPU; the versions in between are skipped.
-        if device.is_cpu() || last_publish.elapsed() >= BROADCAST_EVERY_GPU {
-            publish(&trainer, &counters)?;
-            last_publish = Instant::now();
-        }
-        interval.update_s += started.elapsed().as_secs_f64();
-        interval.updates += batch.len() as u64;
-        interval.supcon_steps += 1;
-        interval.supcon += u64::from(stats.supcon.is_some());
-        interval.stats.total += stats.total;
-        interval.stats.policy += stats.policy;
-        interval.stats.value += stats.value;
-        interval.stats.entropy += stats.entropy;
-        interval.stats.supcon =
-            Some(interval.stats.supcon.unwrap_or(0.0) + stats.supcon.unwrap_or(0.0));
-        interval.stats.grad_norm += stats.grad_norm;
-        let sum = |a: Option<f64>, b: Option<f64>| b.map(|b| a.unwrap_or(0.0) + b).or(a);
-        interval.stats.inverse = sum(interval.stats.inverse, stats.inverse);
-        interval.stats.rnd = sum(interval.stats.rnd, stats.rnd);
-
-        if counters.updates / options.checkpoint_every > last_checkpoint / options.checkpoint_every
+        if let Some(why) = stopping
+            && workers.out() == 0
         {
-            write_checkpoint(&trainer, &counters, &options)?;
-            last_checkpoint = counters.updates;
+            break why;
         }
-        if since.elapsed() >= REPORT_EVERY {
-            report(
-                &mut csv,
-                &counters,
-                &interval,
-                since.elapsed().as_secs_f64(),
-                options.local_actors,
-            )?;
-            interval = Interval::default();
-            since = Instant::now();
+        let mut progressed = false;
+        if stopping.is_none() {
+            // Take every waiting rollout at once, and no more until they are handed out: each
+            // actor's queue holds one, so the policy lag stays bounded by the actors' queues,
+            // and no actor's queue is served before another's.
+            let mut draining = pending.len() < eps;
+            while draining {
+                let Some(sample) = rollouts
+                    .receive()
+                    .map_err(|e| anyhow!("cannot receive a rollout: {e:?}"))?
+                else {
+                    draining = false;
+                    continue;
+                };
+                // Another build, another run and a malformed rollout are each said on their own.
+                let copied = match sample.payload().check(options.run_id) {
+                    Err(e) => Err(refusals.protocol(&e)),
+                    Ok(()) => copy_rollout(sample.payload(), n_targets, options.ngu, &device)
+                        .map_err(|why| refusals.content(&why)),
+                };
+                match copied {
+                    Ok(c) => {
+                        let r = sample.payload();
+                        trainer.observe(&r.observations[..r.steps as usize * STACK_BYTES])?;
+                        pending.push(c);
+                    }
+                    Err(line) => {
+                        refused += 1;
+                        if let Some(line) = line {
+                            warn!("{line} ({refused} refused so far)");
+                        }
+                    }
+                }
+            }
+            if last_connect.elapsed() >= Duration::from_secs(1) {
+                // Late-joining actors get the newest weights from the history at once.
+                let _ = weights.update_connections();
+                last_connect = Instant::now();
+            }
+            // Hand episodes to the free workers, never past the budget.
+            while workers.has_room()
+                && pending.len() >= eps
+                && (options.updates == 0
+                    || counters.updates + ((workers.out() * eps) as u64) < options.updates)
+            {
+                let started = Instant::now();
+                let batch: Vec<Copied> = pending.drain(..eps).collect();
+                let supcon = match &mut daemon {
+                    Some(client) => supcon_batch(
+                        client,
+                        &options,
+                        counters.updates,
+                        &device,
+                        &mut daemon_silent,
+                    )?,
+                    None => None,
+                };
+                let (episodes, taken) = batch.into_iter().map(|c| (c.episode, c.taken)).unzip();
+                let work = Work { episodes, supcon };
+                let tag = (taken, started.elapsed().as_secs_f64());
+                workers.submit(
+                    &trainer,
+                    counters.weights_version,
+                    snapshot.as_ref(),
+                    work,
+                    tag,
+                )?;
+                progressed = true;
+            }
         }
-    }
+        // Apply the gradients back, in the order their episodes were handed out; wait for one
+        // only when no worker is free (or at the end), while the actors keep playing.
+        let mut wait = if workers.has_room() && stopping.is_none() {
+            Duration::ZERO
+        } else {
+            Duration::from_micros(500)
+        };
+        while let Some(computed) = workers.next(wait)? {
+            wait = Duration::ZERO;
+            progressed = true;
+            let started = Instant::now();
+            let Computed {
+                tag: (taken, request_s),
+                version,
+                grads,
+                mut stats,
+                seconds,
+            } = computed;
+            trainer.apply(&grads, &mut stats)?;
+            counters.updates += taken.len() as u64;
+            counters.episodes += taken.len() as u64;
+            let staleness = counters.weights_version - version;
+            interval.staleness_sum += staleness;
+            interval.staleness_max = interval.staleness_max.max(staleness);
+            for t in &taken {
+                let lag = counters.weights_version.saturating_sub(t.behaviour_version);
+                interval.lag_sum += lag;
+                interval.lag_max = interval.lag_max.max(lag);
+                interval.successes += u64::from(t.success);
+                interval.steps += t.steps;
+                interval.intrinsic += t.intrinsic;
+                interval.actors.insert(t.actor_id);
+            }
+            counters.weights_version += 1;
+            if workers.need_snapshots() {
+                snapshot = Some(Arc::new(trainer.snapshot(counters.weights_version)?));
+            }
+            // On the CPU every update is broadcast. A GPU learner can step far more often than
+            // actors start episodes (they take new weights per episode), so its weights come to
+            // the host at most every BROADCAST_EVERY_GPU; the versions in between are skipped.
+            if device.is_cpu() || last_publish.elapsed() >= BROADCAST_EVERY_GPU {
+                match &snapshot {
+                    Some(s) => publish(&s.flat, &counters)?,
+                    None => publish(&trainer.export_flat()?, &counters)?,
+                }
+                last_publish = Instant::now();
+            }
+            interval.update_s += request_s + seconds + started.elapsed().as_secs_f64();
+            interval.updates += taken.len() as u64;
+            interval.add(&stats);
+
+            if counters.updates / options.checkpoint_every
+                > last_checkpoint / options.checkpoint_every
+            {
+                write_checkpoint(&trainer, &counters, &options)?;
+                last_checkpoint = counters.updates;
+            }
+            if since.elapsed() >= REPORT_EVERY {
+                report(
+                    &mut csv,
+                    &counters,
+                    &interval,
+                    since.elapsed().as_secs_f64(),
+                    options.local_actors,
+                )?;
+                interval = Interval::default();
+                since = Instant::now();
+            }
+        }
+        if !progressed && stopping.is_none() && node.wait(Duration::from_micros(500)).is_err() {
+            stopping = Some(Stopped::Signal);
+        }
+    };
     if interval.updates > 0 {
         report(
             &mut csv,
@@ -638,6 +722,8 @@ fn report(
         grad_norm: rounded(i.stats.grad_norm / steps, 4),
         policy_lag_mean: rounded(i.lag_sum as f64 / n, 2),
         policy_lag_max: i.lag_max,
+        gradient_staleness_mean: Some(rounded(i.staleness_sum as f64 / steps, 2)),
+        gradient_staleness_max: Some(i.staleness_max),
         training_success: rounded(i.successes as f64 / n, 4),
         supcon_share: Some(rounded(i.supcon as f64 / steps, 3)),
         update_ms: Some(rounded(1e3 * i.update_s / steps, 2)),
@@ -658,8 +744,8 @@ fn report(
     };
     info!(
         "{} updates · {:.1} updates/s · {:.0} env steps/s · loss {:.3} (supcon {}{}) · entropy \
-         {:.3} nats/step · grad norm {:.2} · policy lag {:.1} (max {}) · training success \
-         {:.1}% · {:.1} ms/update · {}",
+         {:.3} nats/step · grad norm {:.2} · policy lag {:.1} (max {}) · gradient staleness \
+         {:.1} (max {}) · training success {:.1}% · {:.1} ms/update · {}",
         c.updates,
         i.updates as f64 / seconds,
         i.steps as f64 / seconds,
@@ -670,6 +756,8 @@ fn report(
         i.stats.grad_norm / steps,
         i.lag_sum as f64 / n,
         i.lag_max,
+        i.staleness_sum as f64 / steps,
+        i.staleness_max,
         100.0 * i.successes as f64 / n,
         1e3 * i.update_s / steps,
         actors_text(&i.actors, local_actors),

@@ -61,6 +61,17 @@ pub struct NguPart {
     pub frames: FrameStats,
 }
 
+/// A trainer's weights at one version, as gradient workers receive them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Snapshot {
+    /// The weights version (the learner's count of optimizer steps, from 1).
+    pub version: u64,
+    /// [`Trainer::export_flat`]: the policy's weights, then NGU's.
+    pub flat: Vec<f32>,
+    /// With NGU: RND's input normalisation (mean, std).
+    pub normalisation: Option<(Vec<f32>, Vec<f32>)>,
+}
+
 /// The network (with NGU's, for `--method ngu`) and the optimiser.
 #[derive(Debug, Clone)]
 pub struct Trainer {
@@ -233,13 +244,75 @@ impl Trainer {
         supcon: Option<&SupconBatch>,
     ) -> Result<UpdateStats> {
         let (grads, mut stats) = self.gradients(episodes, supcon)?;
-        stats.grad_norm = grad_norm(&grads)?;
+        self.apply(&grads, &mut stats)?;
+        Ok(stats)
+    }
+
+    /// The step of [`Trainer::update`] for gradients computed elsewhere (by a gradient worker,
+    /// on the weights of an earlier version): records their global norm in `stats`, clips with
+    /// `max_grad_norm` and makes one AMSGrad step.
+    pub fn apply(&mut self, grads: &[Option<Tensor>], stats: &mut UpdateStats) -> Result<()> {
+        stats.grad_norm = grad_norm(grads)?;
         let params: Vec<Tensor> = self.params().into_iter().map(|(_, t)| t).collect();
         let scale = self
             .max_grad_norm
             .map_or(1.0, |max| clip_coefficient(stats.grad_norm, max));
-        self.optimizer.step(&params, &grads, scale)?;
-        Ok(stats)
+        self.optimizer.step(&params, grads, scale)
+    }
+
+    /// What a gradient worker needs to compute on this trainer's weights: the flat weights
+    /// ([`Trainer::export_flat`], also what is broadcast) and, with NGU, RND's normalisation.
+    pub fn snapshot(&self, version: u64) -> Result<Snapshot> {
+        Ok(Snapshot {
+            version,
+            flat: self.export_flat()?,
+            normalisation: self.ngu.as_ref().map(|ngu| ngu.frames.normalisation()),
+        })
+    }
+
+    /// A trainer of the same networks on the same device, holding `snapshot`'s weights, for a
+    /// gradient worker: it computes gradients and never steps, so its optimiser stays empty.
+    pub fn replica(&self, snapshot: &Snapshot) -> Result<Trainer> {
+        let device = self.policy.device();
+        let policy = Policy::new(
+            self.policy.config(),
+            model::SeededInit::var_builder(0, device),
+        )?;
+        let ngu = match &self.ngu {
+            Some(_) => Some(NguPart {
+                nets: Ngu::new(0, device, true)?,
+                frames: FrameStats::default(),
+            }),
+            None => None,
+        };
+        let replica = Trainer {
+            policy,
+            ngu,
+            optimizer: AmsGrad::new(Vec::new(), *self.optimizer.config()),
+            max_grad_norm: self.max_grad_norm,
+        };
+        replica.load(snapshot)?;
+        Ok(replica)
+    }
+
+    /// Overwrites the weights (and RND's normalisation) with `snapshot`'s.
+    pub fn load(&self, snapshot: &Snapshot) -> Result<()> {
+        let n = self.policy.n_params();
+        if snapshot.flat.len() < n {
+            candle_core::bail!(
+                "a snapshot of {} values for a network of {n}",
+                snapshot.flat.len()
+            );
+        }
+        self.policy.import_flat(&snapshot.flat[..n])?;
+        match (&self.ngu, &snapshot.normalisation) {
+            (Some(ngu), Some((mean, std))) => {
+                ngu.nets.import_flat(&snapshot.flat[n..])?;
+                ngu.nets.set_normalisation(mean, std)
+            }
+            (None, None) if snapshot.flat.len() == n => Ok(()),
+            _ => candle_core::bail!("a snapshot of other networks than this trainer's"),
+        }
     }
 }
 

@@ -54,6 +54,9 @@ pub struct RunManifest {
     pub wall_clock: String,
     /// Threads of the learner's matrix products.
     pub learner_threads: u32,
+    /// The learner's gradient workers (empty in manifests from before the field: one).
+    #[serde(default)]
+    pub gradient_workers: Option<u32>,
     /// The gradient-norm clip, or `off`. Manifests from before the field ran with the clip at
     /// 10, the learner's default then.
     #[serde(default = "clip_before_the_field")]
@@ -108,6 +111,9 @@ pub struct RunPart {
     pub actors: u32,
     /// Threads of the learner's matrix products.
     pub learner_threads: u32,
+    /// The learner's gradient workers (empty in manifests from before the field: one).
+    #[serde(default)]
+    pub gradient_workers: Option<u32>,
     /// The learner's device.
     pub device: String,
     /// The update budget it was given.
@@ -220,6 +226,7 @@ mod tests {
             updates: 400_000,
             wall_clock: "2h".into(),
             learner_threads: 1,
+            gradient_workers: Some(2),
             max_grad_norm: "off".into(),
             device: "cpu".into(),
             checkpoint_every: Some(10_000),
@@ -239,6 +246,7 @@ mod tests {
                 machine: "a CPU, 2 cores, 24 GiB".into(),
                 actors: 3,
                 learner_threads: 1,
+                gradient_workers: Some(2),
                 device: "cpu".into(),
                 updates: 400_000,
             }],
@@ -281,8 +289,8 @@ mod tests {
             ("studio-2n2h", "lsa", 1)
         );
         assert_eq!(
-            (m.run_id, m.capacity, m.checkpoint_every),
-            (None, None, None)
+            (m.run_id, m.capacity, m.checkpoint_every, m.gradient_workers),
+            (None, None, None, None)
         );
         assert!(m.parts.is_empty());
         // Older still: no clip, device or machine recorded; the clip was then always 10.

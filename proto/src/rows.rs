@@ -73,6 +73,13 @@ pub struct LearnerRow {
     /// `--method ngu`: the RND predictor's loss (squared error per frame and output).
     #[serde(default)]
     pub loss_rnd: Option<f64>,
+    /// Mean gradient staleness of the updates: the weights version a gradient was applied to
+    /// minus the version it was computed on (0 with one gradient worker, at most K − 1 with K).
+    #[serde(default)]
+    pub gradient_staleness_mean: Option<f64>,
+    /// Largest gradient staleness.
+    #[serde(default)]
+    pub gradient_staleness_max: Option<u64>,
 }
 
 /// A row of `storage.csv`: one target's L-SA statistics (SPEC §5) at one report.
@@ -219,7 +226,8 @@ mod tests {
             "unix_time,updates,episodes,weights_version,episodes_per_s,env_steps_per_s,\
              loss_total,loss_policy,loss_value,entropy,entropy_per_step,loss_supcon,grad_norm,\
              policy_lag_mean,policy_lag_max,training_success,supcon_share,update_ms,\
-             intrinsic_reward,loss_inverse,loss_rnd"
+             intrinsic_reward,loss_inverse,loss_rnd,gradient_staleness_mean,\
+             gradient_staleness_max"
         );
         assert_eq!(
             header::<StorageRow>(),

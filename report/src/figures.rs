@@ -157,7 +157,8 @@ pub fn column_series(
         .collect()
 }
 
-/// The learner's losses, policy entropy, speed and policy lag against updates; for an NGU run
+/// The learner's losses, policy entropy, speed, policy lag and (from learners with gradient
+/// workers) gradient staleness against updates; for an NGU run
 /// also its intrinsic reward and its two losses.
 pub fn learner_figures(run_dir: &Path, plots: &Path) -> Result<Vec<PathBuf>, ReportError> {
     let table = Table::read(&run_dir.join(LEARNER_CSV))?;
@@ -190,6 +191,15 @@ pub fn learner_figures(run_dir: &Path, plots: &Path) -> Result<Vec<PathBuf>, Rep
             "policy lag (learner version - behaviour version)",
             "weights versions",
             &[("mean", "policy_lag_mean"), ("max", "policy_lag_max")][..],
+        ),
+        (
+            "gradient_staleness.png",
+            "gradient staleness (version applied to - version computed on)",
+            "weights versions",
+            &[
+                ("mean", "gradient_staleness_mean"),
+                ("max", "gradient_staleness_max"),
+            ][..],
         ),
         (
             "ngu_intrinsic_reward.png",
@@ -428,13 +438,21 @@ mod tests {
         std::fs::write(
             dir.join(LEARNER_CSV),
             format!(
-                "{header},intrinsic_reward,loss_inverse,loss_rnd\n\
-                 10,5.0,1.0,0.5,20.0,1.09,,2.0,3,650.5,1.05,0.002\n"
+                "{header},intrinsic_reward,loss_inverse,loss_rnd,gradient_staleness_mean,\
+                 gradient_staleness_max\n\
+                 10,5.0,1.0,0.5,20.0,1.09,,2.0,3,650.5,1.05,0.002,0.9,1\n"
             ),
         )
         .unwrap();
         let written = names(learner_figures(&dir, &dir).unwrap());
-        assert_eq!(written[4..], ["ngu_intrinsic_reward.png", "ngu_losses.png"]);
+        assert_eq!(
+            written[4..],
+            [
+                "gradient_staleness.png",
+                "ngu_intrinsic_reward.png",
+                "ngu_losses.png"
+            ]
+        );
         let old_header = header.replace("entropy_per_step,", "");
         std::fs::write(
             dir.join(LEARNER_CSV),

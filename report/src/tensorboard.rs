@@ -163,7 +163,7 @@ fn cell(table: &Table, row: &[String], name: &str) -> f64 {
 }
 
 fn learner_events(table: &Table, from: usize) -> Rows {
-    const SCALARS: [(&str, &str); 18] = [
+    const SCALARS: [(&str, &str); 20] = [
         ("losses/total", "loss_total"),
         ("losses/policy", "loss_policy"),
         ("losses/value", "loss_value"),
@@ -176,6 +176,8 @@ fn learner_events(table: &Table, from: usize) -> Rows {
         ("speed/update_ms", "update_ms"),
         ("learner/policy_lag_mean", "policy_lag_mean"),
         ("learner/policy_lag_max", "policy_lag_max"),
+        ("learner/gradient_staleness_mean", "gradient_staleness_mean"),
+        ("learner/gradient_staleness_max", "gradient_staleness_max"),
         ("learner/training_success", "training_success"),
         ("learner/supcon_share", "supcon_share"),
         ("learner/episodes", "episodes"),
