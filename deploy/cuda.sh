@@ -40,8 +40,10 @@ commands:
                           shared libraries it needs at run time
 
   check                   on a GPU machine (no Rust needed): the GPU bench with its
-                          agreement with the CPU, the model's and learner's unit tests with
-                          the GPU present, and a 3-minute deploy/run.sh --device cuda run
+                          agreement with the CPU, the CPU learner's rate with 1, 2, 4, 8 and
+                          14 gradient workers, the model's and learner's unit tests with
+                          the GPU present, and a 3-minute deploy/run.sh --device cuda run;
+                          a tree without build outputs unpacks target/cuda/bundle.tar.xz
 
 build options:
   --compute-cap CC        the GPUs' compute capability without the dot (default 90)
@@ -227,6 +229,47 @@ for line in sys.stdin:
         "(strip -o OUT learner): $(human "$(stat -c %s "$stripped")")"
     rm -f "$stripped"
     list_runtime_libs "$bin"
+    pack_bundle
+}
+
+# What `check` needs on a GPU machine, whose copy of the tree travels without build outputs and
+# at most 64 MiB in all: the CUDA learner, the CPU actor, storage daemon and supervisor (for
+# its training run) and the GPU unit tests, stripped and packed with xz into
+# target/cuda/bundle.tar.xz, at the paths they have here. The CUDA libraries do not travel
+# (about 690 MiB): `check` finds them on that machine.
+pack_bundle() {
+    local stage exe bundle="$TARGET_DIR/bundle.tar.xz"
+    (cd "$ROOT" && nice -n 19 cargo build --release --quiet -p actor -p storage-daemon -p deploy) ||
+        die "the build of the CPU binaries failed"
+    stage="$(mktemp -d)"
+    mkdir -p "$stage/target/cuda/release" "$stage/target/release"
+    strip -o "$stage/target/cuda/release/learner" "$TARGET_DIR/release/learner"
+    for exe in actor storage-daemon supervisor; do
+        strip -o "$stage/target/release/$exe" "$ROOT/target/release/$exe"
+    done
+    cp "$TARGET_DIR/gpu-tests.txt" "$stage/target/cuda/gpu-tests.txt"
+    while read -r exe; do
+        mkdir -p "$stage/$(dirname "$exe")"
+        strip -o "$stage/$exe" "$ROOT/$exe"
+    done <"$TARGET_DIR/gpu-tests.txt"
+    tar -C "$stage" -cf - . | xz -6 -T0 >"$bundle.new" || die "could not pack $bundle"
+    mv "$bundle.new" "$bundle"
+    rm -rf "$stage"
+    echo "[cuda] for a GPU machine: $bundle ($(human "$(stat -c %s "$bundle")")); carry it with" \
+        "the tree, and check unpacks it"
+}
+
+# A tree without the binaries (a GPU machine's copy) takes them from the bundle `build` packed;
+# Python's tarfile unpacks it, so the machine needs neither Rust nor xz.
+unpack_bundle() {
+    local bundle="$TARGET_DIR/bundle.tar.xz"
+    [[ -x "$TARGET_DIR/release/learner" ]] && return
+    [[ -f "$bundle" ]] ||
+        die "no $TARGET_DIR/release/learner and no $bundle: run deploy/cuda.sh build on the build machine"
+    echo "[cuda] unpacking $bundle"
+    python3 -c 'import sys, tarfile
+with tarfile.open(sys.argv[1]) as t:
+    t.extractall(sys.argv[2], filter="tar")' "$bundle" "$ROOT" || die "could not unpack $bundle"
 }
 
 # The directory holding libcublasLt.so.13 (and its siblings) on this machine, or nothing.
@@ -254,7 +297,7 @@ cmd_check() {
     done
     [[ "$secs" =~ ^[1-9][0-9]{0,4}$ ]] || die "--seconds takes a whole number, not \`$secs\`"
     local learner="$TARGET_DIR/release/learner" bin_dir
-    [[ -x "$learner" ]] || die "no $learner: run deploy/cuda.sh build on the build machine"
+    unpack_bundle
     for b in actor storage-daemon supervisor; do
         [[ -x "$ROOT/target/release/$b" ]] ||
             die "no target/release/$b: build it with cargo build --release -p actor -p storage-daemon -p deploy"
@@ -268,10 +311,16 @@ cmd_check() {
     export LD_LIBRARY_PATH="$libs${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}"
     echo "[cuda] CUDA libraries from $libs"
 
-    echo "[cuda] 1/3 learner bench on the GPU"
+    echo "[cuda] 1/4 learner bench on the GPU"
     "$learner" bench --device cuda --threads 1 --reps 20 || die "the GPU bench failed"
 
-    echo "[cuda] 2/3 the unit tests of model and learner, GPU present"
+    echo "[cuda] 2/4 the CPU learner's gradient workers on this machine's $(nproc) cores"
+    local counts=1 k
+    for k in 2 4 8 14; do ((k <= $(nproc))) && counts+=",$k"; done
+    "$learner" bench --gradient-workers "$counts" --rounds 2 --reps 5 ||
+        die "the gradient-worker bench failed"
+
+    echo "[cuda] 3/4 the unit tests of model and learner, GPU present"
     [[ -s "$TARGET_DIR/gpu-tests.txt" ]] || die "no $TARGET_DIR/gpu-tests.txt: run build again"
     local exe failed=0 out
     out="$(mktemp)"
@@ -283,7 +332,7 @@ cmd_check() {
     rm -f "$out"
     [[ "$failed" -eq 0 ]] || die "a unit test failed on the GPU machine"
 
-    echo "[cuda] 3/3 a ${secs}-second training run on the GPU, actors on the CPU's cores"
+    echo "[cuda] 4/4 a ${secs}-second training run on the GPU, actors on the CPU's cores"
     bin_dir="$(mktemp -d)"
     ln -s "$learner" "$bin_dir/learner"
     ln -s "$ROOT/target/release/actor" "$bin_dir/actor"

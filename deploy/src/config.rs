@@ -32,7 +32,8 @@ pub struct Flags {
     /// Also stop after T of training: 45s, 30m, 2h.
     #[arg(long)]
     pub wall_clock: Option<String>,
-    /// Actor processes (default: 1 per core).
+    /// Actor processes (default: 1 per 6 cores, at least 1: one actor feeds about five
+    /// gradient workers).
     #[arg(long)]
     pub actors: Option<u32>,
     /// Actor processes per core.
@@ -46,8 +47,8 @@ pub struct Flags {
     #[arg(long)]
     pub learner_threads: Option<u32>,
     /// Gradient workers of the learner: episodes' gradients computed side by side, applied one
-    /// by one in the order taken, as A3C's workers do (default: one per core; 1 with --device
-    /// cuda).
+    /// by one in the order taken, as A3C's workers do (default: the cores the actors leave,
+    /// plus one they share; 1 with --device cuda).
     #[arg(long)]
     pub gradient_workers: Option<u32>,
     /// Where the learner trains: cpu (default) or cuda (the learner `deploy/cuda.sh build`
@@ -237,17 +238,28 @@ fn keep<T: PartialEq + std::fmt::Display>(
     }
 }
 
-/// A setting a resumed run may change: the flag wins, else the run's last value.
-/// The learner's gradient workers when none are asked for: one per core on the CPU (measured on
-/// 2 cores in docs/performance.md), one on a GPU.
-pub fn default_gradient_workers(cores: usize, device: &str) -> u32 {
+/// The actor processes of a run when none are asked for: one per 6 cores, at least one. An
+/// actor at batch 1 plays about 3,300 steps a second on a core and a gradient worker trains on
+/// about 650, so one actor keeps five workers fed (measured on 2 cores: one actor and two
+/// workers made 46.5 updates/s, two actors and two workers 42.8; README, "Speed").
+pub fn default_actors(cores: usize) -> u32 {
+    cores.div_ceil(6).clamp(1, 64) as u32
+}
+
+/// The learner's gradient workers when none are asked for: on the CPU the cores the actors
+/// leave, plus one where there are actors (an actor that feeds workers keeps its core only
+/// partly busy); one on a GPU, which computes in parallel already.
+pub fn default_gradient_workers(cores: usize, actors: u32, device: &str) -> u32 {
     if device == "cuda" {
         1
     } else {
-        cores.clamp(1, 64) as u32
+        (cores as u32 + u32::from(actors > 0))
+            .saturating_sub(actors)
+            .clamp(1, 64)
     }
 }
 
+/// A setting a resumed run may change: the flag wins, else the run's last value.
 fn may_change<T: PartialEq + std::fmt::Display + Clone>(
     flag: &str,
     given: Option<T>,
@@ -334,7 +346,7 @@ impl RunConfig {
             "actors",
             flags.actors.or(per_core),
             r.map(|m| m.actors),
-            cores as u32,
+            default_actors(cores),
             &mut changes,
         );
         let least = u32::from(flags.listen.is_none());
@@ -411,7 +423,7 @@ impl RunConfig {
             flags.gradient_workers,
             // A run from before the field trained with one.
             r.map(|m| m.gradient_workers.unwrap_or(1)),
-            default_gradient_workers(cores, &device),
+            default_gradient_workers(cores, actors, &device),
             &mut changes,
         );
         if !(1..=64).contains(&gradient_workers) {
@@ -668,12 +680,12 @@ mod tests {
     }
 
     #[test]
-    fn a_fresh_run_takes_the_defaults_and_one_actor_per_core() {
+    fn a_fresh_run_takes_the_defaults_and_scales_with_the_cores() {
         let c = fresh(&[]).unwrap();
         assert_eq!(c.map, MapName::Studio2N2H);
         assert_eq!(
             (c.method.as_str(), c.updates, c.actors, c.envs),
-            ("lsa", 400_000, 2, 1)
+            ("lsa", 400_000, 1, 1)
         );
         assert_eq!(
             (c.checkpoint_every, c.capacity, c.warmup),
@@ -686,9 +698,17 @@ mod tests {
         );
         assert_eq!(c.learner_bin, PathBuf::from("bin/learner"));
         assert_eq!(fresh(&["--actors-per-core", "3"]).unwrap().actors, 6);
-        // One gradient worker per core on the CPU, one on a GPU.
+        // On 2 cores one actor and two gradient workers; one worker on a GPU.
         assert_eq!(c.gradient_workers, 2);
         assert_eq!(fresh(&["--device", "cuda"]).unwrap().gradient_workers, 1);
+        // On 16: 3 actors and 14 workers; 8 workers beside 9 actors; all 16 without actors.
+        assert_eq!(
+            (default_actors(16), default_gradient_workers(16, 3, "cpu")),
+            (3, 14)
+        );
+        assert_eq!(default_gradient_workers(16, 9, "cpu"), 8);
+        assert_eq!(default_gradient_workers(16, 0, "cpu"), 16);
+        assert_eq!(default_gradient_workers(2, 8, "cpu"), 1);
     }
 
     #[test]
