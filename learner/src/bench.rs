@@ -451,29 +451,40 @@ pub fn run_workers_child(reps: usize, workers: usize) -> anyhow::Result<Value> {
     }))
 }
 
+/// Runs this binary's `bench --child` with `args` on `threads` threads and reads its JSON
+/// report; `what` names the measurement in an error.
+fn child(config: &BenchConfig, args: &[&str], threads: usize, what: &str) -> anyhow::Result<Value> {
+    let exe = std::env::current_exe().context("finding the learner binary")?;
+    let output = Command::new(&exe)
+        .args(["bench", "--child", "--reps", &config.reps.to_string()])
+        .args(args)
+        .env("RAYON_NUM_THREADS", threads.to_string())
+        .output()
+        .with_context(|| format!("starting {}", exe.display()))?;
+    if !output.status.success() {
+        anyhow::bail!(
+            "the {what} benchmark failed: {}",
+            String::from_utf8_lossy(&output.stderr).trim()
+        );
+    }
+    serde_json::from_slice(&output.stdout)
+        .with_context(|| format!("reading the {what} benchmark's report"))
+}
+
 /// The gradient-worker table: each count in its own child process, `rounds` rounds in
 /// turn (the machine's noise falls on every count alike), the median rate of each, and its
 /// ratio to one worker's measured in the same run.
 fn run_workers(config: &BenchConfig, counts: &[usize]) -> anyhow::Result<String> {
-    let exe = std::env::current_exe().context("finding the learner binary")?;
     let mut rates: Vec<Vec<f64>> = vec![Vec::new(); counts.len()];
     let mut staleness = vec![0.0; counts.len()];
     for _ in 0..config.rounds {
         for (i, &k) in counts.iter().enumerate() {
-            let output = Command::new(&exe)
-                .args(["bench", "--child", "--reps", &config.reps.to_string()])
-                .args(["--gradient-workers", &k.to_string()])
-                .env("RAYON_NUM_THREADS", "1")
-                .output()
-                .with_context(|| format!("starting {}", exe.display()))?;
-            if !output.status.success() {
-                anyhow::bail!(
-                    "the {k}-worker benchmark failed: {}",
-                    String::from_utf8_lossy(&output.stderr).trim()
-                );
-            }
-            let report: Value = serde_json::from_slice(&output.stdout)
-                .with_context(|| format!("reading the {k}-worker benchmark's report"))?;
+            let report = child(
+                config,
+                &["--gradient-workers", &k.to_string()],
+                1,
+                &format!("{k}-worker"),
+            )?;
             rates[i].push(report["per_s"].as_f64().unwrap_or(f64::NAN));
             staleness[i] = report["staleness_mean"].as_f64().unwrap_or(f64::NAN);
         }
@@ -546,24 +557,11 @@ pub fn run(config: &BenchConfig) -> anyhow::Result<String> {
         }
         return run_workers(config, counts);
     }
-    let exe = std::env::current_exe().context("finding the learner binary")?;
     let mut reports = Vec::new();
     for &threads in &config.threads {
-        let output = Command::new(&exe)
-            .args(["bench", "--child", "--reps", &config.reps.to_string()])
-            .args(["--device", &config.device.to_string()])
-            .env("RAYON_NUM_THREADS", threads.to_string())
-            .output()
-            .with_context(|| format!("starting {}", exe.display()))?;
-        if !output.status.success() {
-            anyhow::bail!(
-                "the {threads}-thread benchmark failed: {}",
-                String::from_utf8_lossy(&output.stderr).trim()
-            );
-        }
-        let report: Value = serde_json::from_slice(&output.stdout)
-            .with_context(|| format!("reading the {threads}-thread benchmark's report"))?;
-        reports.push(report);
+        let device = config.device.to_string();
+        let what = format!("{threads}-thread");
+        reports.push(child(config, &["--device", &device], threads, &what)?);
     }
     let params = Policy::new(
         &ModelConfig::paper(4),
