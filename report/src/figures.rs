@@ -402,8 +402,8 @@ mod tests {
         std::fs::remove_dir_all(dir).unwrap();
     }
 
-    /// learner.csv gives four figures, and an NGU run's (its intrinsic reward and losses
-    /// filled) two more; one of a run made before `entropy_per_step` (the column removed)
+    /// learner.csv gives four figures, and a run of an NGU learner with gradient workers (its
+    /// staleness, intrinsic reward and losses filled) three more; one of a run made before `entropy_per_step` (the column removed)
     /// gives the other three, and no error.
     #[test]
     fn learner_figures_draw_entropy_where_the_column_is() {

@@ -194,7 +194,11 @@ fn the_learner_trains_on_rollouts_publishes_what_it_holds_and_resumes() {
     // columns, empty in its rows, when the run is resumed.
     let old_header = proto::rows::header::<LearnerRow>()
         .replace("entropy_per_step,", "")
-        .replace(",intrinsic_reward,loss_inverse,loss_rnd", "");
+        .replace(
+            ",intrinsic_reward,loss_inverse,loss_rnd,gradient_staleness_mean,\
+             gradient_staleness_max",
+            "",
+        );
     let old_row = "1.0,6,6,7,1.0,20.0,1.0,1.0,1.0,3.0,,10.0,0.5,1,0.0,0.0,50.0";
     std::fs::write(
         dir.join("learner.csv"),
@@ -219,9 +223,56 @@ fn the_learner_trains_on_rollouts_publishes_what_it_holds_and_resumes() {
     assert_eq!(lines[0], proto::rows::header::<LearnerRow>());
     assert_eq!(
         lines[1],
-        "1.0,6,6,7,1.0,20.0,1.0,1.0,1.0,3.0,,,10.0,0.5,1,0.0,0.0,50.0,,,"
+        "1.0,6,6,7,1.0,20.0,1.0,1.0,1.0,3.0,,,10.0,0.5,1,0.0,0.0,50.0,,,,,"
     );
 
+    drop(actor);
+    proto::services::remove_stale_files(&prefix).unwrap();
+}
+
+/// With two gradient workers every episode is still one step (version 1 + episodes), each
+/// gradient at most one version old, and what is published, checkpointed and resumed is the
+/// applier's: the last weights published are the checkpoint's, bit for bit.
+#[test]
+fn two_gradient_workers_step_once_per_episode_and_resume() {
+    let scratch = Scratch::new("learner-workers");
+    let prefix = unique_prefix("learner-workers");
+    let dir = scratch.path().join("run");
+    let dir_s = dir.to_str().unwrap();
+    let mut args = learner_args(dir_s, &prefix, "8");
+    args.extend(["--gradient-workers", "2"]);
+    let mut learner = Process::start("learner", &args, &scratch.path().join("learner.log"));
+    let actor = Actor::open(&prefix);
+    actor.weights_at_least(1);
+    for episode in 0..8 {
+        actor.send(PROTOCOL_VERSION, episode);
+    }
+    let (last, weights) = actor.weights_at_least(9);
+    assert_eq!((last.weights_version, last.learner_updates), (9, 8));
+    assert!(learner.wait_timeout(LONG).expect("stops at 8").success());
+    assert!(learner.log().contains("2 gradient worker(s)"), "{}", learner.log());
+    let (saved, counters) = checkpoint_weights(&checkpoint_path(&dir, 8));
+    assert_eq!(saved, weights, "published weights are not the checkpoint's");
+    assert_eq!((counters.updates, counters.weights_version), (8, 9));
+    let rows: Vec<LearnerRow> = proto::rows::read(&dir.join("learner.csv")).unwrap();
+    let row = rows.last().expect("a learner.csv row");
+    assert_eq!(row.updates, 8);
+    let stale = row.gradient_staleness_max.expect("the staleness column");
+    assert!(stale <= 1, "{row:?}");
+    let json = std::fs::read_to_string(dir.join("learner.json")).unwrap();
+    assert!(json.contains("\"gradient_workers\": 2"), "{json}");
+
+    // Resumed with two workers, it continues from the checkpoint's weights.
+    let mut args = learner_args(dir_s, &prefix, "11");
+    args.extend(["--gradient-workers", "2", "--resume"]);
+    let mut resumed = Process::start("learner", &args, &scratch.path().join("resumed.log"));
+    let (header, again) = actor.weights_at_least(9);
+    assert_eq!((header.weights_version, again), (9, saved));
+    for episode in 8..11 {
+        actor.send(PROTOCOL_VERSION, episode);
+    }
+    assert!(resumed.wait_timeout(LONG).expect("stops at 11").success());
+    assert_eq!(checkpoint_weights(&checkpoint_path(&dir, 11)).1.updates, 11);
     drop(actor);
     proto::services::remove_stale_files(&prefix).unwrap();
 }
@@ -357,6 +408,12 @@ fn bad_options_and_a_missing_checkpoint_are_one_line() {
         (vec!["--method", "best"], "unknown method `best`", 2),
         (vec!["--checkpoint-every", "0"], "checkpoint-every", 2),
         (vec!["--resume"], "holds no checkpoint", 1),
+        (
+            vec!["--gradient-workers", "2", "--device", "cuda"],
+            "the learner keeps one worker",
+            2,
+        ),
+        (vec!["--gradient-workers", "0"], "gradient-workers", 2),
     ] {
         let mut all = vec!["run", "--run-dir", dir_s, "--prefix", "bad"];
         all.extend(args.iter().copied());
@@ -381,6 +438,52 @@ fn bad_options_and_a_missing_checkpoint_are_one_line() {
     assert!(
         !out.status.success() && err.contains("checkpoint-0000000005.safetensors"),
         "{err}"
+    );
+}
+
+/// `learner bench --gradient-workers 1,2` runs each count in its own child over the same
+/// combined updates. With one rep each worker makes 4 updates: one worker 4, all on fresh
+/// weights; two workers 8, the first on the weights it was handed with the second and every
+/// later one a version behind, so the mean staleness is 7/8, worked by hand.
+#[test]
+fn bench_measures_each_gradient_worker_count_against_one() {
+    let out = run(
+        "learner",
+        &[
+            "bench",
+            "--json",
+            "--reps",
+            "1",
+            "--rounds",
+            "1",
+            "--gradient-workers",
+            "1,2",
+        ],
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let rows = report["gradient_workers"].as_array().unwrap();
+    let workers: Vec<u64> = rows.iter().map(|r| r["workers"].as_u64().unwrap()).collect();
+    assert_eq!(workers, [1, 2]);
+    let staleness: Vec<f64> = rows
+        .iter()
+        .map(|r| r["staleness_mean"].as_f64().unwrap())
+        .collect();
+    assert_eq!(staleness, [0.0, 0.875]);
+    assert_eq!(rows[0]["of_one_worker"], 1.0);
+    for r in rows {
+        let rate = r["per_s"].as_f64().unwrap();
+        assert!(rate > 0.0 && rate.is_finite(), "{r}");
+    }
+    let out = run(
+        "learner",
+        &["bench", "--gradient-workers", "2", "--device", "cuda"],
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && stderr.contains("a GPU keeps one worker"),
+        "{stderr}"
     );
 }
 
