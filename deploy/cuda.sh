@@ -269,7 +269,10 @@ unpack_bundle() {
     echo "[cuda] unpacking $bundle"
     python3 -c 'import sys, tarfile
 with tarfile.open(sys.argv[1]) as t:
-    t.extractall(sys.argv[2], filter="tar")' "$bundle" "$ROOT" || die "could not unpack $bundle"
+    try:
+        t.extractall(sys.argv[2], filter="tar")
+    except TypeError:  # a Python from before extraction filters
+        t.extractall(sys.argv[2])' "$bundle" "$ROOT" || die "could not unpack $bundle"
 }
 
 # The directory holding libcublasLt.so.13 (and its siblings) on this machine, or nothing.
