@@ -8,6 +8,7 @@ use std::time::Duration;
 
 use clap::Parser;
 use proto::MapName;
+use proto::gradients::{DEFAULT_ADAM_EPS, Gradients, parse_adam_eps, parse_max_grad_norm};
 use proto::manifest::RunManifest;
 
 use crate::bridge::Security;
@@ -55,10 +56,19 @@ pub struct Flags {
     /// makes).
     #[arg(long)]
     pub device: Option<String>,
-    /// Clip each update's gradient to global norm N, or off (default off; the paper's 10 makes
-    /// the agent avoid targets, see docs/learning-check).
+    /// What each update steps with: plain (default), the episode's gradient; or authors, as
+    /// the authors' code does: added to one of 20 running sums, never zeroed, the sum clipped
+    /// and stepped with (see docs/learning-check).
+    #[arg(long)]
+    pub gradients: Option<String>,
+    /// Clip each update's gradient (with --gradients authors, the running sum) to global norm
+    /// N, or off (default off for plain gradients, where the paper's 10 makes the agent avoid
+    /// targets, see docs/learning-check; 10 for the authors').
     #[arg(long)]
     pub max_grad_norm: Option<String>,
+    /// AMSGrad's epsilon (default 1e-8, PyTorch's; the authors' code uses 1e-3).
+    #[arg(long)]
+    pub adam_eps: Option<String>,
     /// Learner updates between checkpoints (default 5000).
     #[arg(long)]
     pub checkpoint_every: Option<u64>,
@@ -155,8 +165,12 @@ pub struct RunConfig {
     pub gradient_workers: u32,
     /// `cpu` or `cuda`.
     pub device: String,
+    /// What the learner steps with.
+    pub gradients: Gradients,
     /// The clip, as the learner takes it (`off` or a number).
     pub max_grad_norm: String,
+    /// AMSGrad's epsilon.
+    pub adam_eps: f64,
     /// Updates between checkpoints.
     pub checkpoint_every: u64,
     /// Goal storage capacity.
@@ -207,16 +221,6 @@ pub fn parse_wall_clock(text: &str) -> Result<Duration, String> {
         'm' => Ok(Duration::from_secs(n * 60)),
         'h' => Ok(Duration::from_secs(n * 3600)),
         _ => Err(bad()),
-    }
-}
-
-fn check_max_grad_norm(text: &str) -> Result<(), String> {
-    match text.parse::<f64>() {
-        _ if text == "off" => Ok(()),
-        Ok(v) if v.is_finite() && v > 0.0 => Ok(()),
-        _ => Err(format!(
-            "--max-grad-norm takes a positive number or `off`, not `{text}`"
-        )),
     }
 }
 
@@ -309,13 +313,26 @@ impl RunConfig {
             "lsa".into(),
         )?;
         let seed = keep("seed", flags.seed, r.map(|m| m.seed), 1)?;
+        let gradients: Gradients = keep(
+            "gradients",
+            flags.gradients,
+            r.map(|m| m.gradients.clone()),
+            "plain".into(),
+        )?
+        .parse()?;
         let max_grad_norm = keep(
             "max-grad-norm",
             flags.max_grad_norm,
             r.map(|m| m.max_grad_norm.clone()),
-            "off".into(),
+            gradients.default_max_grad_norm().into(),
         )?;
-        check_max_grad_norm(&max_grad_norm)?;
+        parse_max_grad_norm(&max_grad_norm)?;
+        let adam_eps = keep(
+            "adam-eps",
+            flags.adam_eps.as_deref().map(parse_adam_eps).transpose()?,
+            r.map(|m| m.adam_eps),
+            DEFAULT_ADAM_EPS,
+        )?;
         let capacity = keep(
             "capacity",
             flags.capacity,
@@ -491,7 +508,9 @@ impl RunConfig {
             learner_threads,
             gradient_workers,
             device,
+            gradients,
             max_grad_norm,
+            adam_eps,
             checkpoint_every,
             capacity,
             warmup,
@@ -540,7 +559,9 @@ impl RunConfig {
                 ("--updates", self.updates.to_string()),
                 ("--checkpoint-every", self.checkpoint_every.to_string()),
                 ("--seed", self.seed.to_string()),
+                ("--gradients", self.gradients.to_string()),
                 ("--max-grad-norm", self.max_grad_norm.clone()),
+                ("--adam-eps", self.adam_eps.to_string()),
                 ("--device", self.device.clone()),
                 ("--gradient-workers", self.gradient_workers.to_string()),
             ]
@@ -664,6 +685,8 @@ mod tests {
             learner_threads: c.learner_threads,
             gradient_workers: Some(c.gradient_workers),
             max_grad_norm: c.max_grad_norm.clone(),
+            gradients: c.gradients.to_string(),
+            adam_eps: c.adam_eps,
             device: c.device.clone(),
             checkpoint_every: Some(c.checkpoint_every),
             capacity: Some(c.capacity),
@@ -724,6 +747,11 @@ mod tests {
                 "--max-grad-norm takes a positive number",
             ),
             (
+                &["--gradients", "mine"],
+                "--gradients takes `plain` or `authors`",
+            ),
+            (&["--adam-eps", "0"], "--adam-eps takes a positive number"),
+            (
                 &["--checkpoint-every", "0"],
                 "--checkpoint-every must be at least 1",
             ),
@@ -747,6 +775,31 @@ mod tests {
             assert!(e.contains(expect) && !e.contains('\n'), "{args:?}: {e}");
         }
         assert!(Flags::try_parse_from(["run.sh", "--bin-dir", "b", "--colour", "x"]).is_err());
+    }
+
+    #[test]
+    fn the_authors_gradients_clip_at_10_unless_told_and_reach_the_learner() {
+        let c = fresh(&["--gradients", "authors", "--adam-eps", "1e-3"]).unwrap();
+        assert_eq!(
+            (c.gradients, c.max_grad_norm.as_str(), c.adam_eps),
+            (Gradients::Authors, "10", 1e-3)
+        );
+        let learner = c.learner_args(false).join(" ");
+        assert!(
+            learner.contains("--gradients authors --max-grad-norm 10 --adam-eps 0.001"),
+            "{learner}"
+        );
+        let unclipped = fresh(&["--gradients", "authors", "--max-grad-norm", "off"]).unwrap();
+        assert_eq!(unclipped.max_grad_norm, "off");
+        let plain = fresh(&[]).unwrap();
+        assert_eq!(
+            (
+                plain.gradients,
+                plain.max_grad_norm.as_str(),
+                plain.adam_eps
+            ),
+            (Gradients::Plain, "off", 1e-8)
+        );
     }
 
     #[test]
@@ -811,6 +864,11 @@ mod tests {
             (&["--seed", "1"], "--seed 1 contradicts"),
             (&["--capacity", "100000"], "--capacity 100000 contradicts"),
             (&["--max-grad-norm", "10"], "--max-grad-norm 10 contradicts"),
+            (
+                &["--gradients", "authors"],
+                "--gradients authors contradicts",
+            ),
+            (&["--adam-eps", "1e-3"], "--adam-eps 0.001 contradicts"),
         ] {
             let e = resume(args).unwrap_err();
             assert!(e.contains(expect), "{args:?}: {e}");
@@ -845,8 +903,8 @@ mod tests {
         assert_eq!(
             learner,
             "run --run-dir d --prefix p --run-id 00000000000000ab --map studio-2n2h --method lsa \
-             --updates 400000 --checkpoint-every 5000 --seed 3 --max-grad-norm off --device cpu \
-             --gradient-workers 2 --resume"
+             --updates 400000 --checkpoint-every 5000 --seed 3 --gradients plain \
+             --max-grad-norm off --adam-eps 0.00000001 --device cpu --gradient-workers 2 --resume"
         );
         assert_eq!(
             c.actor_args(1).join(" "),

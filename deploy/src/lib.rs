@@ -157,6 +157,8 @@ pub fn manifest(config: &RunConfig, before: Option<&RunManifest>, cores: usize) 
         learner_threads: config.learner_threads,
         gradient_workers: Some(config.gradient_workers),
         max_grad_norm: config.max_grad_norm.clone(),
+        gradients: config.gradients.to_string(),
+        adam_eps: config.adam_eps,
         device: config.device.clone(),
         checkpoint_every: Some(config.checkpoint_every),
         capacity: Some(config.capacity),

@@ -10,6 +10,9 @@
 //! `optimizer_steps`, `lr`, `beta1`, `beta2`, `eps`, and `crc32`: the CRC-32 of every tensor's
 //! name and bytes in name order, so a flipped byte anywhere in the data is refused rather than
 //! trained on. Files of the previous format (`lsa-learner-1`, no checksum) are still read.
+//! With the authors' gradients, also their running sums (`authors.sum.<w>.<name>`, their
+//! number in the metadata's `authors_workers`), so that a resumed run steps exactly as it
+//! would have.
 
 use std::collections::HashMap;
 use std::fs::File;
@@ -18,6 +21,7 @@ use std::path::{Path, PathBuf};
 
 use safetensors::tensor::{Dtype, TensorView};
 
+use crate::accumulate::Accumulators;
 use crate::optim::{AmsGrad, AmsGradConfig, Moments};
 use crate::train::Trainer;
 use model::FrameStats;
@@ -40,6 +44,12 @@ fn moment_names(name: &str) -> [String; 3] {
 const FRAMES_MEAN: &str = "ngu.frames.mean";
 const FRAMES_VAR: &str = "ngu.frames.var";
 const FRAME_SHAPE: [usize; 3] = [FRAME_CHANNELS, OBS_HEIGHT, OBS_WIDTH];
+
+fn sum_name(worker: usize, name: &str) -> String {
+    format!("authors.sum.{worker}.{name}")
+}
+
+const AUTHORS_WORKERS: &str = "authors_workers";
 
 fn values(t: &candle_core::Tensor) -> candle_core::Result<Vec<f32>> {
     t.flatten_all()?.to_vec1::<f32>()
@@ -87,6 +97,16 @@ pub fn save(
     .into_iter()
     .map(|(k, v)| (k.to_string(), v))
     .collect();
+    if let Some(accumulators) = &trainer.accumulators {
+        let names = trainer.params();
+        for (w, sum) in accumulators.sums.iter().enumerate() {
+            for ((name, _), t) in names.iter().zip(sum) {
+                let values = values(t).map_err(|e| corrupt(e.to_string()))?;
+                tensors.push((sum_name(w, name), t.dims().to_vec(), to_bytes(&values)));
+            }
+        }
+        metadata.insert(AUTHORS_WORKERS.into(), accumulators.workers().to_string());
+    }
     if let Some(ngu) = &trainer.ngu {
         for (name, t) in ngu.nets.fixed() {
             let values = values(t).map_err(|e| corrupt(e.to_string()))?;
@@ -156,6 +176,8 @@ pub struct Loaded {
     pub optimizer: AmsGrad,
     /// The frame statistics (NGU only).
     pub frames: Option<FrameStats>,
+    /// The authors' running sums, in a checkpoint of a run with them.
+    pub accumulators: Option<Accumulators>,
     /// The counters.
     pub counters: Counters,
 }
@@ -198,12 +220,26 @@ pub fn load(path: &Path, trainer: &Trainer, map: &str) -> Result<Loaded, Checkpo
             var: file.tensor_f64(FRAMES_VAR, &FRAME_SHAPE)?,
         });
     }
+    let mut sums = Vec::new();
+    if file.field(AUTHORS_WORKERS).is_ok() {
+        for w in 0..file.number(AUTHORS_WORKERS)? as usize {
+            let mut sum = Vec::new();
+            for (name, t) in &params {
+                let values = file.tensor(&sum_name(w, name), t.dims())?;
+                let tensor = candle_core::Tensor::from_vec(values, t.dims(), t.device())
+                    .map_err(|e| file.corrupt(e.to_string()))?;
+                sum.push(tensor);
+            }
+            sums.push(sum);
+        }
+    }
     for (t, values) in writes {
         model::tensor_ops::overwrite(t, &values).map_err(|e| file.corrupt(e.to_string()))?;
     }
     Ok(Loaded {
         optimizer: AmsGrad::from_state(config, steps, moments),
         frames,
+        accumulators: (!sums.is_empty()).then_some(Accumulators { sums }),
         counters,
     })
 }
@@ -303,6 +339,69 @@ mod tests {
         step(&mut original);
         assert_eq!(bits(&resumed), bits(&original));
         assert_eq!(resumed.optimizer, original.optimizer);
+    }
+
+    /// With the authors' gradients the running sums come back too (and a plain checkpoint
+    /// has none): three sums after four steps of clip 1, then two more steps give the same
+    /// bits with and without the round trip.
+    #[test]
+    fn the_authors_sums_round_trip_and_resume_bit_for_bit() {
+        let dir = Dir::new("authors");
+        let path = dir.0.join("learner.safetensors");
+        let authors = |seed| {
+            let mut t = Trainer::new(policy(seed), AmsGradConfig::default());
+            t.max_grad_norm = Some(1.0);
+            let params: Vec<_> = t.params().into_iter().map(|(_, p)| p).collect();
+            t.accumulators = Some(Accumulators::zeros(3, &params).unwrap());
+            t
+        };
+        let mut original = authors(1);
+        for _ in 0..4 {
+            step(&mut original);
+        }
+        save(&path, &original, &Counters::default(), "studio").unwrap();
+
+        let mut resumed = authors(2);
+        let loaded = load(&path, &resumed, "studio").unwrap();
+        let sums = |a: &Accumulators| -> Vec<Vec<u32>> {
+            a.sums
+                .iter()
+                .map(|s| {
+                    s.iter()
+                        .flat_map(|t| values(t).unwrap())
+                        .map(f32::to_bits)
+                        .collect()
+                })
+                .collect()
+        };
+        let restored = loaded.accumulators.expect("the sums are in the checkpoint");
+        assert_eq!(restored.workers(), 3);
+        assert_eq!(
+            sums(&restored),
+            sums(original.accumulators.as_ref().unwrap())
+        );
+        resumed.accumulators = Some(restored);
+        resumed.optimizer = loaded.optimizer;
+        for _ in 0..2 {
+            step(&mut resumed);
+            step(&mut original);
+        }
+        let bits = |t: &Trainer| -> Vec<u32> {
+            t.export_flat()
+                .unwrap()
+                .iter()
+                .map(|v| v.to_bits())
+                .collect()
+        };
+        assert_eq!(bits(&resumed), bits(&original));
+
+        save(&path, &trained(1, 1), &Counters::default(), "studio").unwrap();
+        assert!(
+            load(&path, &authors(1), "studio")
+                .unwrap()
+                .accumulators
+                .is_none()
+        );
     }
 
     fn ngu_trainer(seed: u64) -> Trainer {

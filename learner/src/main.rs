@@ -10,6 +10,7 @@ use learner::bench::{self, BenchConfig};
 use learner::process::{self, LearnerOptions, Stopped};
 use model::runtime::DeviceKind;
 use proto::MapName;
+use proto::gradients::{Gradients, parse_max_grad_norm};
 use proto::maps::UnknownMap;
 
 /// The L-SA learner.
@@ -88,11 +89,22 @@ struct RunArgs {
     /// (RAYON_NUM_THREADS is set to 1). `--device cuda` keeps one: the GPU is parallel already.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=64))]
     gradient_workers: u64,
-    /// Clip each optimizer step's gradient to this global norm, or `off` (the default): with
-    /// one episode per step the paper's 10 shrinks successful episodes most (see
-    /// docs/learning-check).
-    #[arg(long, default_value = "off")]
-    max_grad_norm: String,
+    /// What each step is taken with: `plain` (the default), the episode's gradient; or
+    /// `authors`, as the authors' code does: the gradient added to one of 20 running sums
+    /// (update n to sum n mod 20, one per worker of theirs), never zeroed, the sum clipped in
+    /// place with --max-grad-norm and stepped with.
+    #[arg(long, default_value = "plain", value_parser = str::parse::<Gradients>)]
+    gradients: Gradients,
+    /// Clip each optimizer step's gradient (with `--gradients authors`, the running sum) to
+    /// this global norm, or `off`. Default: `off` for plain gradients (with one episode per
+    /// step the paper's 10 shrinks successful episodes most, see docs/learning-check), 10 for
+    /// the authors'.
+    #[arg(long)]
+    max_grad_norm: Option<String>,
+    /// AMSGrad's epsilon (PyTorch's 1e-8, SPEC §4; the authors' code uses 1e-3). A resumed
+    /// run keeps its checkpoint's.
+    #[arg(long, default_value = "1e-8", value_parser = proto::gradients::parse_adam_eps)]
+    adam_eps: f64,
     /// Stacks per SupCon batch.
     #[arg(long, default_value_t = 80, value_parser = clap::value_parser!(u64).range(2..=128))]
     supcon_batch: u64,
@@ -114,24 +126,15 @@ struct RunArgs {
     local_actors: Option<u32>,
 }
 
-/// `off`, or a positive finite number.
-fn parse_max_grad_norm(text: &str) -> Result<Option<f64>, String> {
-    if text == "off" {
-        return Ok(None);
-    }
-    match text.parse::<f64>() {
-        Ok(norm) if norm.is_finite() && norm > 0.0 => Ok(Some(norm)),
-        _ => Err(format!(
-            "--max-grad-norm takes a positive number or `off`, not `{text}`"
-        )),
-    }
-}
-
 fn learner_options(args: RunArgs) -> Result<(LearnerOptions, bool), String> {
     let map: MapName = args.map.parse().map_err(|e: UnknownMap| e.to_string())?;
     proto::methods::check_method(&args.method)?;
     proto::ServiceNames::new(&args.prefix).map_err(|e| e.to_string())?;
-    let max_grad_norm = parse_max_grad_norm(&args.max_grad_norm)?;
+    let max_grad_norm = parse_max_grad_norm(
+        args.max_grad_norm
+            .as_deref()
+            .unwrap_or(args.gradients.default_max_grad_norm()),
+    )?;
     if args.gradient_workers > 1 && args.device != DeviceKind::Cpu {
         return Err(format!(
             "--gradient-workers {} needs --device cpu: on a GPU the learner keeps one worker \
@@ -150,7 +153,9 @@ fn learner_options(args: RunArgs) -> Result<(LearnerOptions, bool), String> {
             supcon_batch: args.supcon_batch as usize,
             episodes_per_step: args.episodes_per_step as usize,
             gradient_workers: args.gradient_workers as usize,
+            gradients: args.gradients,
             max_grad_norm,
+            adam_eps: args.adam_eps,
             updates: args.updates,
             checkpoint_every: args.checkpoint_every,
             seed: args.seed,

@@ -20,6 +20,7 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
+use proto::gradients::Gradients;
 use proto::rollout::{Outcome, Rollout};
 use proto::rows::{LearnerRow, header, rounded};
 use proto::run_files::{CsvFile, LEARNER_CSV, LEARNER_JSON, checkpoint_path, list_checkpoints};
@@ -33,6 +34,7 @@ use proto::{
 use serde::Serialize;
 use tracing::{info, warn};
 
+use crate::accumulate::{AUTHORS_WORKERS, Accumulators};
 use crate::checkpoint::{self, Counters};
 use crate::loss::NGU_BETA;
 use crate::optim::AmsGradConfig;
@@ -63,9 +65,14 @@ pub struct LearnerOptions {
     /// Gradient workers: updates computed side by side, applied one by one in the order
     /// their episodes were taken (1: in the learner thread).
     pub gradient_workers: usize,
-    /// Clip each step's gradient to this global norm (`None`, the default: no clip; the
-    /// paper's 10 with `--max-grad-norm 10`).
+    /// What each step is taken with: the episode's gradient, or the authors' running sums
+    /// ([`crate::accumulate`]).
+    pub gradients: Gradients,
+    /// Clip each step's gradient (or the authors' running sum) to this global norm (`None`:
+    /// no clip, the default of plain gradients; the paper's 10 with `--max-grad-norm 10`).
     pub max_grad_norm: Option<f64>,
+    /// AMSGrad's epsilon.
+    pub adam_eps: f64,
     /// Stop after this many updates (0: run until stopped).
     pub updates: u64,
     /// Updates between checkpoints.
@@ -102,13 +109,21 @@ pub fn starting_point(options: &LearnerOptions, damaged: Damaged) -> Result<(Tra
     let config = ModelConfig::paper(options.map.targets().len());
     let device = options.device.open()?;
     let policy = Policy::new(&config, SeededInit::var_builder(options.seed, &device))?;
+    let adam = AmsGradConfig {
+        eps: options.adam_eps,
+        ..AmsGradConfig::default()
+    };
     let mut trainer = if options.ngu {
         let nets = Ngu::new(options.seed, &device, true)?;
-        Trainer::with_ngu(policy, nets, AmsGradConfig::default())
+        Trainer::with_ngu(policy, nets, adam)
     } else {
-        Trainer::new(policy, AmsGradConfig::default())
+        Trainer::new(policy, adam)
     };
     trainer.max_grad_norm = options.max_grad_norm;
+    if options.gradients == Gradients::Authors {
+        let params: Vec<_> = trainer.params().into_iter().map(|(_, t)| t).collect();
+        trainer.accumulators = Some(Accumulators::zeros(AUTHORS_WORKERS, &params)?);
+    }
     let checkpoints = list_checkpoints(&options.run_dir).with_context(|| {
         format!(
             "cannot list the checkpoints of {}",
@@ -129,6 +144,28 @@ pub fn starting_point(options: &LearnerOptions, damaged: Damaged) -> Result<(Tra
         (None, false) => Ok((trainer, Counters::default())),
         (Some(_), true) => {
             let loaded = resume_from_newest_good(options, checkpoints, &trainer, damaged)?;
+            let recorded = match &loaded.accumulators {
+                Some(_) => Gradients::Authors,
+                None => Gradients::Plain,
+            };
+            if recorded != options.gradients {
+                bail!(
+                    "the run was trained with --gradients {recorded}; it resumes only with \
+                     them, not --gradients {}",
+                    options.gradients
+                );
+            }
+            let eps = loaded.optimizer.config().eps;
+            if eps != options.adam_eps {
+                bail!(
+                    "the run was trained with --adam-eps {eps:e}; it resumes only with it, \
+                     not {:e}",
+                    options.adam_eps
+                );
+            }
+            if loaded.accumulators.is_some() {
+                trainer.accumulators = loaded.accumulators;
+            }
             trainer.optimizer = loaded.optimizer;
             if let (Some(ngu), Some(frames)) = (&mut trainer.ngu, loaded.frames) {
                 let (mean, std) = frames.normalisation();
@@ -469,7 +506,7 @@ pub fn run(options: LearnerOptions) -> Result<Stopped> {
     let mut last_publish = Instant::now();
     info!(
         "learning {} ({} parameters, SupCon {}{}), {} episode(s) per step, {} gradient \
-         worker(s), budget {}",
+         worker(s), {} gradients, clip {}, Adam's epsilon {:e}, budget {}",
         options.map,
         n_params,
         if options.supcon { "on" } else { "off" },
@@ -483,6 +520,11 @@ pub fn run(options: LearnerOptions) -> Result<Stopped> {
         },
         options.episodes_per_step,
         workers.count(),
+        options.gradients,
+        options
+            .max_grad_norm
+            .map_or("off".to_string(), |c| c.to_string()),
+        options.adam_eps,
         if options.updates == 0 {
             "none".to_string()
         } else {

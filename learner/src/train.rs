@@ -1,9 +1,11 @@
 //! One optimizer step: the A3C loss of one or more episodes plus η·SupCon on a batch of goal
 //! states (or, for A3C + NGU, plus NGU's inverse-dynamics and RND losses), back-propagated,
-//! optionally clipped to a global norm, and applied with AMSGrad.
+//! optionally clipped to a global norm (or, with the authors' gradients, added to a running
+//! sum that is clipped: [`crate::accumulate`]), and applied with AMSGrad.
 
 use candle_core::{D, Result, Tensor};
 
+use crate::accumulate::Accumulators;
 use crate::loss::{ENTROPY_BETA, GAMMA, SUPCON_ETA, SUPCON_TEMPERATURE, a3c_loss, supcon_loss};
 use crate::optim::{AmsGrad, AmsGradConfig, clip_coefficient, grad_norm};
 use model::{FrameStats, LstmState, Ngu, Policy};
@@ -47,7 +49,8 @@ pub struct UpdateStats {
     pub inverse: Option<f64>,
     /// NGU's RND loss (mean squared error per frame and output), with NGU.
     pub rnd: Option<f64>,
-    /// The global gradient norm before clipping.
+    /// The global gradient norm before clipping (with the authors' gradients, of the running
+    /// sum the step is taken with).
     pub grad_norm: f64,
 }
 
@@ -83,6 +86,9 @@ pub struct Trainer {
     pub optimizer: AmsGrad,
     /// Scale each step's gradient down to this global norm when above it; `None`: no clip.
     pub max_grad_norm: Option<f64>,
+    /// With the authors' gradients (`--gradients authors`): the running sums the steps are
+    /// taken with, clipped with `max_grad_norm`.
+    pub accumulators: Option<Accumulators>,
 }
 
 fn scalar(t: &Tensor) -> Result<f64> {
@@ -110,6 +116,7 @@ impl Trainer {
             ngu,
             optimizer: AmsGrad::new(Vec::new(), config),
             max_grad_norm: None,
+            accumulators: None,
         };
         let sizes: Vec<usize> = trainer
             .params()
@@ -250,10 +257,17 @@ impl Trainer {
 
     /// The step of [`Trainer::update`] for gradients computed elsewhere (by a gradient worker,
     /// on the weights of an earlier version): records their global norm in `stats`, clips with
-    /// `max_grad_norm` and makes one AMSGrad step.
+    /// `max_grad_norm` and makes one AMSGrad step. With the authors' gradients the gradient is
+    /// added to the running sum of this step instead, and the step taken with that sum.
     pub fn apply(&mut self, grads: &[Option<Tensor>], stats: &mut UpdateStats) -> Result<()> {
-        stats.grad_norm = grad_norm(grads)?;
         let params: Vec<Tensor> = self.params().into_iter().map(|(_, t)| t).collect();
+        if let Some(accumulators) = &mut self.accumulators {
+            let step = self.optimizer.steps();
+            let (sum, norm) = accumulators.add(step, grads, self.max_grad_norm)?;
+            stats.grad_norm = norm;
+            return self.optimizer.step(&params, &sum, 1.0);
+        }
+        stats.grad_norm = grad_norm(grads)?;
         let scale = self
             .max_grad_norm
             .map_or(1.0, |max| clip_coefficient(stats.grad_norm, max));
@@ -271,7 +285,8 @@ impl Trainer {
     }
 
     /// A trainer of the same networks on the same device, holding `snapshot`'s weights, for a
-    /// gradient worker: it computes gradients and never steps, so its optimiser stays empty.
+    /// gradient worker: it computes gradients and never steps, so its optimiser stays empty
+    /// and it holds no running sums (the applier adds into them).
     pub fn replica(&self, snapshot: &Snapshot) -> Result<Trainer> {
         let device = self.policy.device();
         let policy = Policy::new(
@@ -290,6 +305,7 @@ impl Trainer {
             ngu,
             optimizer: AmsGrad::new(Vec::new(), *self.optimizer.config()),
             max_grad_norm: self.max_grad_norm,
+            accumulators: None,
         };
         replica.load(snapshot)?;
         Ok(replica)
@@ -490,6 +506,82 @@ mod tests {
             "a clip far above the norm"
         );
         assert_ne!(two_steps(Some(0.1)).0, unclipped, "a clip below the norm");
+    }
+
+    /// With the authors' gradients (two sums, clip 1) the third step is taken with the first
+    /// sum again: the first episode's clipped gradient plus the third's, clipped; computed
+    /// here with tensor ops of its own and stepped with a plain optimiser, bit for bit.
+    #[test]
+    fn the_authors_gradients_step_with_each_sum_in_turn() {
+        let batch = Batch::new();
+        let timeout = [-0.01f32; 5];
+        let failed = Episode {
+            rewards: &timeout,
+            ..batch.episode()
+        };
+        let episodes = [batch.episode(), failed, batch.episode()];
+        let mut authors = Trainer::new(policy(9), AmsGradConfig::default());
+        authors.max_grad_norm = Some(1.0);
+        let params: Vec<Tensor> = authors.params().into_iter().map(|(_, t)| t).collect();
+        authors.accumulators = Some(Accumulators::zeros(2, &params).unwrap());
+        let mut norms = Vec::new();
+        for e in &episodes {
+            norms.push(authors.update(&[*e], None).unwrap().grad_norm);
+        }
+
+        let mut plain = Trainer::new(policy(9), AmsGradConfig::default());
+        let params: Vec<Tensor> = plain.params().into_iter().map(|(_, t)| t).collect();
+        let clip = |g: Vec<Tensor>| -> (Vec<Tensor>, f64) {
+            let norm = g
+                .iter()
+                .map(|t| {
+                    let v = t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+                    v.iter().map(|&x| f64::from(x) * f64::from(x)).sum::<f64>()
+                })
+                .sum::<f64>()
+                .sqrt();
+            let scale = (1.0 / (norm + 1e-6)).min(1.0);
+            (
+                g.iter().map(|t| t.affine(scale, 0.0).unwrap()).collect(),
+                norm,
+            )
+        };
+        let mut first_sum = Vec::new();
+        for (n, e) in episodes.iter().enumerate() {
+            let (grads, _) = plain.gradients(&[*e], None).unwrap();
+            let grads: Vec<Tensor> = grads.into_iter().map(Option::unwrap).collect();
+            let sum = match n {
+                2 => first_sum
+                    .iter()
+                    .zip(&grads)
+                    .map(|(a, b)| (a + b).unwrap())
+                    .collect(),
+                _ => grads,
+            };
+            let (sum, norm) = clip(sum);
+            assert!(
+                (norm - norms[n]).abs() <= 1e-4 * norm,
+                "step {n}: {norm} against {}",
+                norms[n]
+            );
+            let step: Vec<Option<Tensor>> = sum.iter().cloned().map(Some).collect();
+            plain.optimizer.step(&params, &step, 1.0).unwrap();
+            if n == 0 {
+                first_sum = sum;
+            }
+        }
+        assert!(
+            norms[0] > 1.0 && norms[2] > 1.0,
+            "the clip binds: {norms:?}"
+        );
+        let bits = |t: &Trainer| -> Vec<u32> {
+            t.export_flat()
+                .unwrap()
+                .iter()
+                .map(|v| v.to_bits())
+                .collect()
+        };
+        assert_eq!(bits(&authors), bits(&plain));
     }
 
     /// On the GPU (where there is one) the losses and every parameter's gradient of an update

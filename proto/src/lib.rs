@@ -16,6 +16,7 @@
 pub mod episode;
 pub mod geometry;
 pub mod goal;
+pub mod gradients;
 pub mod manifest;
 pub mod maps;
 pub mod methods;

@@ -28,6 +28,14 @@ fn clip_before_the_field() -> String {
     "10".to_string()
 }
 
+fn plain() -> String {
+    "plain".to_string()
+}
+
+fn pytorch_eps() -> f64 {
+    crate::gradients::DEFAULT_ADAM_EPS
+}
+
 fn cpu() -> String {
     "cpu".to_string()
 }
@@ -61,6 +69,13 @@ pub struct RunManifest {
     /// 10, the learner's default then.
     #[serde(default = "clip_before_the_field")]
     pub max_grad_norm: String,
+    /// What the learner steps with, `plain` or `authors` (manifests from before the field:
+    /// `plain`, the only kind then).
+    #[serde(default = "plain")]
+    pub gradients: String,
+    /// AMSGrad's epsilon (manifests from before the field: PyTorch's 1e-8, the only one then).
+    #[serde(default = "pytorch_eps")]
+    pub adam_eps: f64,
     /// Where the learner trains: `cpu` or `cuda` (manifests from before the field: `cpu`,
     /// the only device then).
     #[serde(default = "cpu")]
@@ -227,7 +242,9 @@ mod tests {
             wall_clock: "2h".into(),
             learner_threads: 1,
             gradient_workers: Some(2),
-            max_grad_norm: "off".into(),
+            max_grad_norm: "10".into(),
+            gradients: "authors".into(),
+            adam_eps: 1e-3,
             device: "cpu".into(),
             checkpoint_every: Some(10_000),
             capacity: Some(100_000),
@@ -293,6 +310,7 @@ mod tests {
             (None, None, None, None)
         );
         assert!(m.parts.is_empty());
+        assert_eq!((m.gradients.as_str(), m.adam_eps), ("plain", 1e-8));
         // Older still: no clip, device or machine recorded; the clip was then always 10.
         let oldest = r#"{"map": "studio-2n2h", "method": "gdan", "actors": 2,
             "envs_per_actor": 1, "updates": 400000, "wall_clock": "100m", "learner_threads": 1,

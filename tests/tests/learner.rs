@@ -250,7 +250,11 @@ fn two_gradient_workers_step_once_per_episode_and_resume() {
     let (last, weights) = actor.weights_at_least(9);
     assert_eq!((last.weights_version, last.learner_updates), (9, 8));
     assert!(learner.wait_timeout(LONG).expect("stops at 8").success());
-    assert!(learner.log().contains("2 gradient worker(s)"), "{}", learner.log());
+    assert!(
+        learner.log().contains("2 gradient worker(s)"),
+        "{}",
+        learner.log()
+    );
     let (saved, counters) = checkpoint_weights(&checkpoint_path(&dir, 8));
     assert_eq!(saved, weights, "published weights are not the checkpoint's");
     assert_eq!((counters.updates, counters.weights_version), (8, 9));
@@ -273,6 +277,94 @@ fn two_gradient_workers_step_once_per_episode_and_resume() {
     }
     assert!(resumed.wait_timeout(LONG).expect("stops at 11").success());
     assert_eq!(checkpoint_weights(&checkpoint_path(&dir, 11)).1.updates, 11);
+    drop(actor);
+    proto::services::remove_stale_files(&prefix).unwrap();
+}
+
+/// `--gradients authors --adam-eps 1e-3`, with two gradient workers: the learner says its
+/// settings, records them in learner.json, keeps the 20 running sums in its checkpoint and
+/// resumes with them; a resume that would change either setting is refused in one line, and
+/// nothing in the run directory is touched by the refusal.
+#[test]
+fn the_authors_gradients_are_recorded_checkpointed_and_kept_on_resume() {
+    let scratch = Scratch::new("learner-authors");
+    let prefix = unique_prefix("learner-authors");
+    let dir = scratch.path().join("run");
+    let dir_s = dir.to_str().unwrap();
+    let settings = [
+        "--gradients",
+        "authors",
+        "--adam-eps",
+        "1e-3",
+        "--gradient-workers",
+        "2",
+    ];
+    let mut args = learner_args(dir_s, &prefix, "4");
+    args.extend(settings);
+    let mut learner = Process::start("learner", &args, &scratch.path().join("learner.log"));
+    let actor = Actor::open(&prefix);
+    actor.weights_at_least(1);
+    for episode in 0..4 {
+        actor.send(PROTOCOL_VERSION, episode);
+    }
+    actor.weights_at_least(5);
+    assert!(learner.wait_timeout(LONG).expect("stops at 4").success());
+    let log = learner.log();
+    assert!(
+        log.contains("authors gradients, clip 10, Adam's epsilon 1e-3"),
+        "{log}"
+    );
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("learner.json")).unwrap()).unwrap();
+    assert_eq!(
+        (
+            &json["gradients"],
+            &json["max_grad_norm"],
+            &json["adam_eps"]
+        ),
+        (
+            &serde_json::json!("authors"),
+            &serde_json::json!(10.0),
+            &serde_json::json!(0.001)
+        )
+    );
+    let path = checkpoint_path(&dir, 3);
+    let bytes = std::fs::read(&path).unwrap();
+    let file = model::checkpoint::Checkpoint::parse(&path, &bytes, "studio-2n2h").unwrap();
+    assert_eq!(
+        (
+            file.field("authors_workers").unwrap(),
+            file.field("eps").unwrap()
+        ),
+        ("20", "0.001")
+    );
+
+    let listed = || list_checkpoints(&dir).unwrap();
+    let before = listed();
+    for (change, expect) in [
+        (["--gradients", "plain"], "trained with --gradients authors"),
+        (["--adam-eps", "1e-8"], "trained with --adam-eps 1e-3"),
+    ] {
+        let mut args = learner_args(dir_s, &prefix, "6");
+        let mut changed = settings;
+        let at = changed.iter().position(|a| *a == change[0]).unwrap();
+        changed[at + 1] = change[1];
+        args.extend(changed);
+        args.extend(["--resume", "--check"]);
+        assert_one_line_error(&run("learner", &args), 1, expect, &format!("{change:?}"));
+    }
+    assert_eq!(listed(), before);
+
+    let mut args = learner_args(dir_s, &prefix, "6");
+    args.extend(settings);
+    args.push("--resume");
+    let mut resumed = Process::start("learner", &args, &scratch.path().join("resumed.log"));
+    actor.weights_at_least(5);
+    for episode in 4..6 {
+        actor.send(PROTOCOL_VERSION, episode);
+    }
+    assert!(resumed.wait_timeout(LONG).expect("stops at 6").success());
+    assert_eq!(checkpoint_weights(&checkpoint_path(&dir, 6)).1.updates, 6);
     drop(actor);
     proto::services::remove_stale_files(&prefix).unwrap();
 }
@@ -414,6 +506,21 @@ fn bad_options_and_a_missing_checkpoint_are_one_line() {
             2,
         ),
         (vec!["--gradient-workers", "0"], "gradient-workers", 2),
+        (
+            vec!["--gradients", "mine"],
+            "--gradients takes `plain` or `authors`",
+            2,
+        ),
+        (
+            vec!["--adam-eps", "1"],
+            "--adam-eps takes a positive number below 1",
+            2,
+        ),
+        (
+            vec!["--max-grad-norm", "-3"],
+            "--max-grad-norm takes a positive number",
+            2,
+        ),
     ] {
         let mut all = vec!["run", "--run-dir", dir_s, "--prefix", "bad"];
         all.extend(args.iter().copied());
@@ -464,7 +571,10 @@ fn bench_measures_each_gradient_worker_count_against_one() {
     assert!(out.status.success(), "{stderr}");
     let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let rows = report["gradient_workers"].as_array().unwrap();
-    let workers: Vec<u64> = rows.iter().map(|r| r["workers"].as_u64().unwrap()).collect();
+    let workers: Vec<u64> = rows
+        .iter()
+        .map(|r| r["workers"].as_u64().unwrap())
+        .collect();
     assert_eq!(workers, [1, 2]);
     let staleness: Vec<f64> = rows
         .iter()

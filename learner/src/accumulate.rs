@@ -1,0 +1,164 @@
+//! The authors' gradients (`--gradients authors`): what the A3C workers of the authors' GDAN
+//! code (from which L-SA was built) step with.
+//!
+//! Each of their workers calls `zero_grad` on the *shared* optimiser only, so the gradients of
+//! its local model are never zeroed: every episode's gradient is added to the worker's running
+//! sum, `clip_grad_norm_` (max norm 10) scales that sum in place, and the shared model steps
+//! with it. A success's large gradient is thus not shrunk against the other terms of its own
+//! episode only, and it carries into the worker's next updates, fading with the clips.
+//!
+//! Here the learner keeps [`AUTHORS_WORKERS`] such sums, one per worker of theirs, and gives
+//! update n (counted by the optimiser's steps, so a resumed run continues the same rotation)
+//! to sum n mod 20. Our actors are not their workers (one actor plays many episodes side by
+//! side, and two cores run one or two actors), but the rotation gives each sum what a worker's
+//! gets: every twentieth update, each on weights twenty steps newer than the last.
+//!
+//! One update, with g the episode's gradient and w its sum:
+//! `w ← w + g`, `w ← w · min(1, c / (‖w‖ + 1e-6))` with the clip c (`--max-grad-norm`, none
+//! when `off`), and one AMSGrad step with w.
+
+use candle_core::{Result, Tensor};
+
+use crate::optim::{clip_coefficient, grad_norm};
+
+/// Workers in the authors' code (`params.py`): the number of running sums.
+pub const AUTHORS_WORKERS: usize = 20;
+
+/// The running gradient sums, one tensor per trained parameter each.
+#[derive(Debug, Clone)]
+pub struct Accumulators {
+    /// `sums[w][i]`: sum `w`'s gradient of parameter `i` (in [`crate::train::Trainer::params`]
+    /// order).
+    pub sums: Vec<Vec<Tensor>>,
+}
+
+impl Accumulators {
+    /// `workers` sums of zeros, shaped and placed as `params`.
+    pub fn zeros(workers: usize, params: &[Tensor]) -> Result<Accumulators> {
+        let one = params
+            .iter()
+            .map(Tensor::zeros_like)
+            .collect::<Result<Vec<_>>>()?;
+        Ok(Accumulators {
+            sums: vec![one; workers],
+        })
+    }
+
+    /// The number of sums.
+    pub fn workers(&self) -> usize {
+        self.sums.len()
+    }
+
+    /// Adds `grads` into the sum `step` falls to (`step` mod the number of sums), clips that
+    /// sum to `max_norm` in place, and returns it (to step with) and its norm before the clip.
+    /// A parameter without a gradient adds nothing.
+    pub fn add(
+        &mut self,
+        step: u64,
+        grads: &[Option<Tensor>],
+        max_norm: Option<f64>,
+    ) -> Result<(Vec<Option<Tensor>>, f64)> {
+        let workers = self.sums.len() as u64;
+        let sum = &mut self.sums[(step % workers) as usize];
+        if sum.len() != grads.len() {
+            candle_core::bail!(
+                "accumulators of {} parameters, {} gradients",
+                sum.len(),
+                grads.len()
+            );
+        }
+        for (s, g) in sum.iter_mut().zip(grads) {
+            if let Some(g) = g {
+                *s = (&*s + g)?;
+            }
+        }
+        let mut out: Vec<Option<Tensor>> = sum.iter().cloned().map(Some).collect();
+        let norm = grad_norm(&out)?;
+        if let Some(max) = max_norm {
+            let scale = clip_coefficient(norm, max);
+            for (s, o) in sum.iter_mut().zip(&mut out) {
+                *s = s.affine(scale, 0.0)?;
+                *o = Some(s.clone());
+            }
+        }
+        Ok((out, norm))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use candle_core::Device;
+
+    use super::*;
+
+    fn t(values: &[f32]) -> Tensor {
+        Tensor::new(values, &Device::Cpu).unwrap()
+    }
+
+    fn values(grads: &[Option<Tensor>]) -> Vec<f32> {
+        grads
+            .iter()
+            .flat_map(|g| g.as_ref().unwrap().to_vec1::<f32>().unwrap())
+            .collect()
+    }
+
+    fn close(got: &[f32], want: &[f32]) {
+        assert_eq!(got.len(), want.len());
+        for (g, w) in got.iter().zip(want) {
+            assert!((g - w).abs() < 1e-5, "{got:?} against {want:?}");
+        }
+    }
+
+    /// Two workers' sums over three updates with the clip at 5 binding, worked by hand.
+    /// Parameters: one of two values and one of one.
+    ///
+    /// - Update 0 (sum 0): g = ([3, 0], [4]); w0 = ([3, 0], [4]), ‖w0‖ = 5, so the clip
+    ///   multiplies by 5/(5 + 1e-6) = 0.9999998: w0 ≈ ([3, 0], [4]).
+    /// - Update 1 (sum 1): g = ([0, 1], [0]); w1 = ([0, 1], [0]), norm 1, left alone.
+    /// - Update 2 (sum 0 again): g = ([3, 0], [-4]); w0 = ([6, 0], [0]), norm 6, clipped by
+    ///   5/6: ([5, 0], [0]), which stays in w0.
+    /// - Update 3 (sum 1): g = ([0, 0], [0]); w1 is still ([0, 1], [0]): its first gradient
+    ///   carries on unshrunk.
+    #[test]
+    fn two_sums_over_their_updates_with_a_binding_clip() {
+        let params = [t(&[0.0, 0.0]), t(&[0.0])];
+        let mut acc = Accumulators::zeros(2, &params).unwrap();
+        let grads = |a: &[f32], b: &[f32]| vec![Some(t(a)), Some(t(b))];
+
+        let (w, norm) = acc.add(0, &grads(&[3.0, 0.0], &[4.0]), Some(5.0)).unwrap();
+        assert!((norm - 5.0).abs() < 1e-9);
+        close(&values(&w), &[3.0, 0.0, 4.0]);
+
+        let (w, norm) = acc.add(1, &grads(&[0.0, 1.0], &[0.0]), Some(5.0)).unwrap();
+        assert!((norm - 1.0).abs() < 1e-9);
+        close(&values(&w), &[0.0, 1.0, 0.0]);
+
+        let (w, norm) = acc.add(2, &grads(&[3.0, 0.0], &[-4.0]), Some(5.0)).unwrap();
+        assert!((norm - 6.0).abs() < 1e-5, "{norm}");
+        close(&values(&w), &[5.0, 0.0, 0.0]);
+        close(
+            &values(&acc.sums[0].iter().cloned().map(Some).collect::<Vec<_>>()),
+            &[5.0, 0.0, 0.0],
+        );
+
+        let (w, _) = acc.add(3, &grads(&[0.0, 0.0], &[0.0]), Some(5.0)).unwrap();
+        close(&values(&w), &[0.0, 1.0, 0.0]);
+    }
+
+    /// Without a clip the sums only add up: 1 + 2 + 4 in one sum over three of its updates.
+    #[test]
+    fn without_a_clip_a_sum_keeps_every_gradient() {
+        let params = [t(&[0.0])];
+        let mut acc = Accumulators::zeros(AUTHORS_WORKERS, &params).unwrap();
+        for (n, g) in [(0u64, 1.0f32), (20, 2.0), (40, 4.0)] {
+            acc.add(n, &[Some(t(&[g]))], None).unwrap();
+        }
+        let (w, norm) = acc.add(60, &[None], None).unwrap();
+        close(&values(&w), &[7.0]);
+        assert!((norm - 7.0).abs() < 1e-9);
+        close(
+            &values(&acc.sums[1].iter().cloned().map(Some).collect::<Vec<_>>()),
+            &[0.0],
+        );
+    }
+}
