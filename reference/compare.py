@@ -2,12 +2,14 @@
 
     python reference/compare.py --run rust "Rust, clip 10" runs/R \
         --run reference "reference, clip 10" reference/runs/P \
-        --out docs/learning-check/studio-a3c.png [--title TEXT]
+        --out docs/learning-check/studio-a3c.png [--title TEXT] [--per-target]
 
 `--run KIND LABEL DIR` (repeatable): KIND `rust` reads the run directory's `eval.csv` (greedy
 success per checkpoint) and `learner.csv` (per-step entropy, training success); KIND `reference`
 reads the reference run's `eval.csv` and `train.csv`. Draws the three side by side against
-learner updates and prints the evaluations as a markdown table, one column per run.
+learner updates and prints the evaluations as a markdown table, one column per run. With
+`--per-target`, a second row draws each target's greedy success (the `sr_<target>` columns of
+`eval.csv`), one panel per target.
 """
 
 import argparse
@@ -58,9 +60,11 @@ def main():
     parser.add_argument("--out", type=Path, required=True, help="the PNG to write")
     parser.add_argument("--title", default="")
     parser.add_argument("--eval-episodes", type=int, default=500, help="episodes per evaluation, for the title")
+    parser.add_argument("--per-target", action="store_true",
+                        help="add a row of each target's greedy success (eval.csv's sr_ columns)")
     args = parser.parse_args()
 
-    runs = []
+    runs, targets = [], []
     for kind, label, directory in args.run:
         if kind not in KINDS:
             parser.error(f"--run KIND must be rust or reference, got {kind!r}")
@@ -70,8 +74,30 @@ def main():
         train = read(directory / train_file)
         runs.append((label, kind, column(evals, "updates", success),
                      column(train, "updates", entropy), smooth(*column(train, "updates", training), window)))
+        targets.append({name[3:]: column(evals, "updates", name)
+                        for name in (evals[0].keys() if evals else []) if name.startswith("sr_")})
 
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
+    names = list(dict.fromkeys(t for run in targets for t in run))
+    if args.per_target and not names:
+        parser.error("--per-target: no sr_<target> columns in the runs' eval.csv")
+    rows = 2 if args.per_target else 1
+    columns = max(3, len(names)) if args.per_target else 3
+    fig, grid = plt.subplots(rows, columns, figsize=(5 * columns, 4.2 * rows), squeeze=False)
+    axes = grid[0]
+    for ax in axes[3:]:
+        ax.axis("off")
+    if args.per_target:
+        for ax in grid[1][len(names):]:
+            ax.axis("off")
+        for ax, name in zip(grid[1], names):
+            for (label, kind, *_), per_target in zip(runs, targets):
+                if name in per_target:
+                    ax.plot(*per_target[name], "o-" if kind == "rust" else "s--", markersize=3, label=label)
+            ax.set_title(f"greedy success: {name}")
+            ax.set_ylabel("success rate")
+            ax.set_xlabel("learner updates (episodes)")
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=8)
     for label, kind, greedy, entropy, training in runs:
         marker = "o-" if kind == "rust" else "s--"
         axes[0].plot(*greedy, marker, markersize=3, label=label)
@@ -84,7 +110,7 @@ def main():
     axes[1].set_ylabel("nats")
     axes[2].set_title("training success (sampled actions), smoothed")
     axes[2].set_ylabel("success rate")
-    for ax in axes:
+    for ax in axes[:3]:
         ax.set_xlabel("learner updates (episodes)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
