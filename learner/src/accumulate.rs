@@ -17,14 +17,18 @@
 //! `w ← w + g`, `w ← w · min(1, c / (‖w‖ + 1e-6))` with the clip c (`--max-grad-norm`, none
 //! when `off`), and one AMSGrad step with w.
 
-use candle_core::{Result, Tensor};
+use std::cell::Cell;
+
+use candle_core::{CpuStorage, InplaceOp1, InplaceOp2, Layout, Result, Storage, Tensor};
 
 use crate::optim::{clip_coefficient, grad_norm};
+use model::tensor_ops::{f32_slice, f32_slice_mut};
 
 /// Workers in the authors' code (`params.py`): the number of running sums.
 pub const AUTHORS_WORKERS: usize = 20;
 
-/// The running gradient sums, one tensor per trained parameter each.
+/// The running gradient sums, one tensor per trained parameter each. A clone shares them, as
+/// a clone of a trainer shares its weights.
 #[derive(Debug, Clone)]
 pub struct Accumulators {
     /// `sums[w][i]`: sum `w`'s gradient of parameter `i` (in [`crate::train::Trainer::params`]
@@ -33,15 +37,18 @@ pub struct Accumulators {
 }
 
 impl Accumulators {
-    /// `workers` sums of zeros, shaped and placed as `params`.
+    /// `workers` sums of zeros, shaped and placed as `params`, each in storage of its own (they
+    /// are added to in place).
     pub fn zeros(workers: usize, params: &[Tensor]) -> Result<Accumulators> {
-        let one = params
-            .iter()
-            .map(Tensor::zeros_like)
+        let sums = (0..workers)
+            .map(|_| {
+                params
+                    .iter()
+                    .map(Tensor::zeros_like)
+                    .collect::<Result<Vec<_>>>()
+            })
             .collect::<Result<Vec<_>>>()?;
-        Ok(Accumulators {
-            sums: vec![one; workers],
-        })
+        Ok(Accumulators { sums })
     }
 
     /// The number of sums.
@@ -51,7 +58,8 @@ impl Accumulators {
 
     /// Adds `grads` into the sum `step` falls to (`step` mod the number of sums), clips that
     /// sum to `max_norm` in place, and returns it (to step with) and its norm before the clip.
-    /// A parameter without a gradient adds nothing.
+    /// A parameter without a gradient adds nothing. On the CPU the sum is added to and scaled
+    /// in place, its squares summed in the same pass (in f64, as [`grad_norm`] sums them).
     pub fn add(
         &mut self,
         step: u64,
@@ -67,21 +75,102 @@ impl Accumulators {
                 grads.len()
             );
         }
-        for (s, g) in sum.iter_mut().zip(grads) {
-            if let Some(g) = g {
-                *s = (&*s + g)?;
+        let norm = if sum.iter().all(|s| s.device().is_cpu()) {
+            let squares = AddInPlace::default();
+            for (s, g) in sum.iter().zip(grads) {
+                match g {
+                    Some(g) => s.inplace_op2(&g.contiguous()?, &squares)?,
+                    None => squares.add_squares_of(s)?,
+                }
             }
-        }
-        let mut out: Vec<Option<Tensor>> = sum.iter().cloned().map(Some).collect();
-        let norm = grad_norm(&out)?;
+            squares.total.get().sqrt()
+        } else {
+            for (s, g) in sum.iter_mut().zip(grads) {
+                if let Some(g) = g {
+                    *s = (&*s + g)?;
+                }
+            }
+            grad_norm(&sum.iter().cloned().map(Some).collect::<Vec<_>>())?
+        };
         if let Some(max) = max_norm {
             let scale = clip_coefficient(norm, max);
-            for (s, o) in sum.iter_mut().zip(&mut out) {
-                *s = s.affine(scale, 0.0)?;
-                *o = Some(s.clone());
+            for s in sum.iter_mut() {
+                if s.device().is_cpu() {
+                    s.inplace_op1(&ScaleInPlace(scale as f32))?;
+                } else {
+                    *s = s.affine(scale, 0.0)?;
+                }
             }
         }
-        Ok((out, norm))
+        Ok((sum.iter().cloned().map(Some).collect(), norm))
+    }
+}
+
+/// `sum += grad` on a CPU sum in place, adding the squares of the new sum to `total`.
+#[derive(Default)]
+struct AddInPlace {
+    total: Cell<f64>,
+}
+
+impl AddInPlace {
+    fn add_squares(&self, values: &[f32]) {
+        let squares: f64 = values.iter().map(|&x| f64::from(x) * f64::from(x)).sum();
+        self.total.set(self.total.get() + squares);
+    }
+
+    /// The squares of a sum its parameter's missing gradient leaves as it was.
+    fn add_squares_of(&self, sum: &Tensor) -> Result<()> {
+        let (storage, layout) = sum.storage_and_layout();
+        match &*storage {
+            Storage::Cpu(cpu) => self.add_squares(f32_slice(cpu, layout)?),
+            _ => candle_core::bail!("accumulate: a sum off the CPU"),
+        }
+        Ok(())
+    }
+}
+
+impl InplaceOp2 for AddInPlace {
+    fn name(&self) -> &'static str {
+        "accumulate-add"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &mut CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<()> {
+        let sum = f32_slice_mut(s1, l1)?;
+        let grad = f32_slice(s2, l2)?;
+        if sum.len() != grad.len() {
+            candle_core::bail!(
+                "accumulate: a sum of {}, a gradient of {}",
+                sum.len(),
+                grad.len()
+            );
+        }
+        for (s, &g) in sum.iter_mut().zip(grad) {
+            *s += g;
+        }
+        self.add_squares(sum);
+        Ok(())
+    }
+}
+
+/// `sum *= scale` on a CPU sum in place.
+struct ScaleInPlace(f32);
+
+impl InplaceOp1 for ScaleInPlace {
+    fn name(&self) -> &'static str {
+        "accumulate-scale"
+    }
+
+    fn cpu_fwd(&self, storage: &mut CpuStorage, layout: &Layout) -> Result<()> {
+        for v in f32_slice_mut(storage, layout)? {
+            *v *= self.0;
+        }
+        Ok(())
     }
 }
 

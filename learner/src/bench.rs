@@ -6,7 +6,8 @@
 //! off in the children as in every learner process (see [`model::runtime`]). A child times, as the median over `reps`
 //! after one warm-up: the combined update (A3C on one T = 20 episode + SupCon on 80 goal
 //! states, forward, backward, clipping and AMSGrad), the A3C-only and SupCon-only updates, the
-//! A3C + NGU update (A3C with NGU's inverse-dynamics and RND losses), an inference step at
+//! A3C + NGU update (A3C with NGU's inverse-dynamics and RND losses), the optimizer step
+//! alone and with the authors' running sums (`--gradients authors`), an inference step at
 //! batch 1 and 20, NGU's bonus pass an actor adds to each step (embedding and RND error) at
 //! the same batches, and a square f32 matmul. FLOPs are counted from the
 //! shapes: the multiply-adds (×2) of every convolution, linear layer, LSTM product and SupCon
@@ -21,8 +22,9 @@ use candle_core::{DType, Device, Tensor};
 use proto::{NUM_ACTIONS, OBS_HEIGHT, STACK_CHANNELS};
 use serde_json::{Value, json};
 
+use crate::accumulate::{AUTHORS_WORKERS, Accumulators};
 use crate::optim::AmsGradConfig;
-use crate::train::{Episode, SupconBatch, Trainer};
+use crate::train::{Episode, SupconBatch, Trainer, UpdateStats};
 use crate::workers::{GradientWorkers, OwnedEpisode, Work};
 use model::SeededInit;
 use model::ngu::{EMBED_CHANNELS, EMBEDDING, INVERSE_HIDDEN, RND_CHANNELS, RND_HIDDEN, RND_OUT};
@@ -366,6 +368,23 @@ pub fn run_child(reps: usize, kind: DeviceKind) -> anyhow::Result<Value> {
         "A3C + NGU update (T=20)",
         ngu,
         flops.a3c_update(t) + ngu_flops.update(t),
+        matmul_gflops,
+    ));
+
+    // The step alone, on a fixed gradient: AMSGrad, and with the authors' running sums (the
+    // gradient added into one, which is clipped at 10, then the step). Not counted in FLOPs.
+    let (grads, _) = trainer.gradients(&[episode], Some(&batch))?;
+    let mut stats = UpdateStats::default();
+    let plain_step = time_ms(reps, &device, || Ok(trainer.apply(&grads, &mut stats)?))?;
+    rows.push(row("optimizer step", plain_step, 0, matmul_gflops));
+    let params: Vec<Tensor> = trainer.params().into_iter().map(|(_, t)| t).collect();
+    trainer.accumulators = Some(Accumulators::zeros(AUTHORS_WORKERS, &params)?);
+    trainer.max_grad_norm = Some(10.0);
+    let authors_step = time_ms(reps, &device, || Ok(trainer.apply(&grads, &mut stats)?))?;
+    rows.push(row(
+        "optimizer step, authors' sums",
+        authors_step,
+        0,
         matmul_gflops,
     ));
 

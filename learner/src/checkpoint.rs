@@ -252,7 +252,7 @@ mod tests {
 
     use super::*;
     use crate::optim::AmsGradConfig;
-    use crate::train::{Episode, Trainer};
+    use crate::train::{Episode, Trainer, weight_bits};
     use model::SeededInit;
     use model::testing::{policy, random_stacks};
     use model::{ModelConfig, Policy};
@@ -325,19 +325,12 @@ mod tests {
         assert_eq!(loaded.counters, counters);
         assert_eq!(loaded.optimizer, original.optimizer);
         assert!(loaded.frames.is_none());
-        let bits = |t: &Trainer| -> Vec<u32> {
-            t.export_flat()
-                .unwrap()
-                .iter()
-                .map(|v| v.to_bits())
-                .collect()
-        };
-        assert_eq!(bits(&resumed), bits(&original));
+        assert_eq!(weight_bits(&resumed), weight_bits(&original));
 
         resumed.optimizer = loaded.optimizer;
         step(&mut resumed);
         step(&mut original);
-        assert_eq!(bits(&resumed), bits(&original));
+        assert_eq!(weight_bits(&resumed), weight_bits(&original));
         assert_eq!(resumed.optimizer, original.optimizer);
     }
 
@@ -386,14 +379,7 @@ mod tests {
             step(&mut resumed);
             step(&mut original);
         }
-        let bits = |t: &Trainer| -> Vec<u32> {
-            t.export_flat()
-                .unwrap()
-                .iter()
-                .map(|v| v.to_bits())
-                .collect()
-        };
-        assert_eq!(bits(&resumed), bits(&original));
+        assert_eq!(weight_bits(&resumed), weight_bits(&original));
 
         save(&path, &trained(1, 1), &Counters::default(), "studio").unwrap();
         assert!(

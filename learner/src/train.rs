@@ -369,6 +369,14 @@ fn ngu_losses(nets: &Ngu, episodes: &[Episode]) -> Result<(Option<Tensor>, Tenso
     Ok((Some(inverse), rnd))
 }
 
+/// The trainer's weights (what [`Trainer::export_flat`] gives) as bits, for the tests' exact
+/// comparisons.
+#[cfg(test)]
+pub(crate) fn weight_bits(trainer: &Trainer) -> Vec<u32> {
+    let flat = trainer.export_flat().expect("the weights read back");
+    flat.iter().map(|v| v.to_bits()).collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -574,14 +582,7 @@ mod tests {
             norms[0] > 1.0 && norms[2] > 1.0,
             "the clip binds: {norms:?}"
         );
-        let bits = |t: &Trainer| -> Vec<u32> {
-            t.export_flat()
-                .unwrap()
-                .iter()
-                .map(|v| v.to_bits())
-                .collect()
-        };
-        assert_eq!(bits(&authors), bits(&plain));
+        assert_eq!(weight_bits(&authors), weight_bits(&plain));
     }
 
     /// On the GPU (where there is one) the losses and every parameter's gradient of an update

@@ -403,12 +403,7 @@ mod tests {
     }
 
     fn bits(trainer: &Trainer) -> Vec<u32> {
-        let mut bits: Vec<u32> = trainer
-            .export_flat()
-            .unwrap()
-            .iter()
-            .map(|v| v.to_bits())
-            .collect();
+        let mut bits = crate::train::weight_bits(trainer);
         for m in trainer.optimizer.moments().unwrap() {
             bits.extend(m.m.iter().chain(&m.v).chain(&m.v_max).map(|v| v.to_bits()));
         }

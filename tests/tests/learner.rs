@@ -517,7 +517,7 @@ fn bad_options_and_a_missing_checkpoint_are_one_line() {
             2,
         ),
         (
-            vec!["--max-grad-norm", "-3"],
+            vec!["--max-grad-norm", "0"],
             "--max-grad-norm takes a positive number",
             2,
         ),
@@ -635,6 +635,8 @@ fn bench_reports_each_measurement_on_each_thread_count() {
                 "A3C update (T=20)",
                 "SupCon update (80)",
                 "A3C + NGU update (T=20)",
+                "optimizer step",
+                "optimizer step, authors' sums",
                 "inference step, batch 1",
                 "inference step, batch 20",
                 "NGU bonus pass, batch 1",
