@@ -499,6 +499,10 @@ pub fn run(options: LearnerOptions) -> Result<Stopped> {
         true => Some(Arc::new(trainer.snapshot(counters.weights_version)?)),
         false => None,
     };
+    // iceoryx2 installs its SIGINT/SIGTERM handler at the node's first wait: wait once before
+    // the first weights go out, so that a signal from then on stops the learner cleanly (with
+    // its checkpoint) instead of killing it.
+    let signalled_early = node.wait(Duration::ZERO).is_err();
     match &snapshot {
         Some(s) => publish(&s.flat, &counters)?,
         None => publish(&trainer.export_flat()?, &counters)?,
@@ -542,7 +546,7 @@ pub fn run(options: LearnerOptions) -> Result<Stopped> {
     let mut daemon_silent = false;
     let mut last_checkpoint = counters.updates;
     // Set at a signal or the budget; the loop ends once the gradients out are applied.
-    let mut stopping: Option<Stopped> = None;
+    let mut stopping: Option<Stopped> = signalled_early.then_some(Stopped::Signal);
     let stopped = loop {
         if stopping.is_none() {
             if node.wait(Duration::ZERO).is_err() {
