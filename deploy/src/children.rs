@@ -1,10 +1,10 @@
 //! The run's processes as children that cannot outlive the supervisor: each in a process group
 //! of its own (a Ctrl-C in the terminal reaches only the supervisor, which stops them in order)
 //! and with `PR_SET_PDEATHSIG`, so they get SIGTERM when the supervisor dies, even by kill -9.
-//! Their stdout and stderr are copied to the supervisor's stdout line by line, each line
-//! tagged with the process's name.
+//! Their stdout and stderr are copied to the supervisor's output (stdout and the run log) line
+//! by line, each line tagged with the process's name.
 
-use std::io::{BufRead, BufReader, Read, Write};
+use std::io::{BufRead, BufReader, Read};
 use std::os::unix::process::CommandExt;
 use std::path::Path;
 use std::process::{Child as StdChild, Command, ExitStatus, Stdio};
@@ -18,14 +18,12 @@ pub struct Child {
     copiers: Vec<JoinHandle<()>>,
 }
 
-/// Copies `from` to stdout line by line, each line after `[tag] `.
+/// Copies `from` line by line to the supervisor's output ([`crate::output::line`]), each
+/// line after `[tag] `.
 fn copy_tagged(tag: String, from: impl Read + Send + 'static) -> JoinHandle<()> {
     std::thread::spawn(move || {
         for line in BufReader::new(from).split(b'\n').map_while(Result::ok) {
-            let mut out = std::io::stdout().lock();
-            let _ = out.write_all(format!("[{tag}] ").as_bytes());
-            let _ = out.write_all(&line);
-            let _ = out.write_all(b"\n");
+            crate::output::line(&format!("[{tag}] {}", String::from_utf8_lossy(&line)));
         }
     })
 }

@@ -14,6 +14,7 @@ pub mod children;
 pub mod config;
 pub mod dashboard;
 pub mod lock;
+pub mod output;
 pub mod remote;
 
 use std::path::Path;
@@ -53,6 +54,17 @@ impl Ending {
             Ending::Failed | Ending::DiskFull => 1,
         }
     }
+
+    /// It in words, for the run log.
+    pub fn describe(self) -> &'static str {
+        match self {
+            Ending::Budget => "the update budget reached",
+            Ending::WallClock => "the wall-clock budget reached",
+            Ending::Interrupted => "interrupted",
+            Ending::Failed => "failed: a process kept dying",
+            Ending::DiskFull => "the disk is full",
+        }
+    }
 }
 
 /// How often the figures in `plots/` are redrawn during a run.
@@ -64,7 +76,7 @@ const EVENTS_EVERY: Duration = Duration::from_secs(10);
 const MAX_RESTARTS: u32 = 5;
 
 pub(crate) fn say(line: &str) {
-    println!("[run] {line}");
+    output::line(&format!("[run] {line}"));
 }
 
 /// The time now in UTC, RFC 3339 to the second.

@@ -7,6 +7,7 @@ use std::process::ExitCode;
 use clap::Parser;
 use deploy::config::{Flags, RunConfig};
 use deploy::lock::RunLock;
+use deploy::output;
 use proto::manifest::{RunManifest, manifest_path};
 
 fn fail(why: &str) -> ExitCode {
@@ -113,11 +114,29 @@ fn main() -> ExitCode {
     if let Err(e) = manifest.write(&config.run_dir) {
         return fail(&e.to_string());
     }
-    match deploy::run(&config, &stop, cores) {
-        Ok(ending) => ExitCode::from(ending.exit_code()),
-        Err(e) => {
-            eprintln!("run.sh: {e:#}");
-            ExitCode::FAILURE
-        }
+    let part = if config.resume {
+        "resumed"
+    } else {
+        "a fresh run"
+    };
+    let pid = std::process::id();
+    if let Err(e) = output::open_run_log(&config.run_dir, &format!("{part}, supervisor pid {pid}"))
+    {
+        return fail(&format!(
+            "cannot open {}: {e}",
+            config.run_dir.join(output::RUN_LOG_FILE).display()
+        ));
     }
+    let (code, how) = match deploy::run(&config, &stop, cores) {
+        Ok(ending) => (
+            ExitCode::from(ending.exit_code()),
+            ending.describe().to_string(),
+        ),
+        Err(e) => {
+            output::error(&format!("run.sh: {e:#}"));
+            (ExitCode::FAILURE, format!("failed: {e:#}"))
+        }
+    };
+    output::close_run_log(&how);
+    code
 }

@@ -514,6 +514,86 @@ fn ctrl_c_leaves_the_run_unfinished_and_resume_continues_it() {
     assert!(text.contains(&format!("({last} updates")), "{text}");
     assert!(run.updates() >= last + 60);
     assert!(run.dir.join("finished").exists());
+    // run.log holds both parts, each between its start and stop lines.
+    let log = std::fs::read_to_string(run.dir.join("run.log")).unwrap();
+    let marks: Vec<&str> = log
+        .lines()
+        .filter_map(|l| l.strip_prefix("[run] ==== "))
+        .map(|l| l.split(' ').next().unwrap())
+        .collect();
+    assert_eq!(marks, ["started", "stopped", "started", "stopped"], "{log}");
+    assert!(
+        log.contains("a fresh run") && log.contains("resumed"),
+        "{log}"
+    );
+    assert!(
+        log.contains("· interrupted") && log.ends_with("the update budget reached\n"),
+        "{log}"
+    );
+}
+
+/// `deploy/run.sh | head -n 5` (a log reader that goes away, as `tee` does at a Ctrl-C), then
+/// SIGINT to the whole process group, as the terminal sends it: the supervisor writes on into
+/// the closed pipe and still stops cleanly, with the learner's stop checkpoint, the daemon's
+/// snapshot, the evaluation of the last checkpoint and the figures, and every line (those after
+/// the pipe closed too) in `run.log`.
+#[test]
+fn ctrl_c_through_a_pipe_that_closed_still_stops_cleanly() {
+    let scratch = Scratch::new("pipe");
+    let prefix = unique_prefix("pipe");
+    let dir = scratch.path().join("run");
+    let bin = bin_dir();
+    let script = run_script_path();
+    let mut words = vec!["bash", script.to_str().unwrap()];
+    words.extend(small_run(&bin, dir.to_str().unwrap(), &prefix, "100000"));
+    let pipeline = format!("{} | head -n 5", words.join(" "));
+    let mut run = Process::start_group_leader(
+        Path::new("bash"),
+        &["-c", &pipeline],
+        &scratch.path().join("log"),
+    );
+    let run_log = || std::fs::read_to_string(dir.join("run.log")).unwrap_or_default();
+    wait_for("two checkpoints after the reader left", LONG, || {
+        let lines = run.log().lines().count();
+        let checkpoints = proto::run_files::list_checkpoints(&dir).ok()?.len();
+        (lines == 5 && checkpoints >= 2).then_some(())
+    });
+    // SAFETY: kill(2) on the process group this test started.
+    unsafe { libc::kill(-(run.pid() as i32), libc::SIGINT) };
+    run.wait_timeout(LONG).expect("the run stops");
+    wait_for("the run's processes to end", LONG, || {
+        processes_naming(&prefix).is_empty().then_some(())
+    });
+    let text = run_log();
+    for said in [
+        "==== started",
+        "stopping: interrupted",
+        "stopped by a signal",
+        "writing the final snapshot",
+        "evaluating the checkpoints not yet in eval.csv",
+        "[run] done:",
+        "==== stopped",
+    ] {
+        assert!(text.contains(said), "run.log lacks `{said}`:\n{text}");
+    }
+    assert!(text.trim_end().ends_with("interrupted"), "{text}");
+    let (last, _) = proto::run_files::latest_checkpoint(&dir).unwrap().unwrap();
+    let rows: Vec<LearnerRow> = proto::rows::read(&dir.join("learner.csv")).unwrap();
+    let trained = rows.last().unwrap().updates;
+    assert!(
+        last >= trained,
+        "the stop checkpoint ({last}) is behind the learner ({trained})"
+    );
+    let eval = std::fs::read_to_string(dir.join("eval.csv")).unwrap();
+    assert!(
+        eval.lines().any(|l| l.starts_with(&format!("{last},"))),
+        "{eval}"
+    );
+    assert!(
+        dir.join("plots").read_dir().unwrap().count() > 0,
+        "no figures"
+    );
+    assert_eq!(shm_files(&prefix), 0, "shared memory left behind");
 }
 
 /// The run's shared memory and files are its user's alone: no file of the prefix in /dev/shm
