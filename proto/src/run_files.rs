@@ -151,9 +151,70 @@ pub fn latest_checkpoint(run_dir: &Path) -> std::io::Result<Option<(u64, PathBuf
     Ok(list_checkpoints(run_dir)?.pop())
 }
 
+/// Drops the rows of the CSV file `path` whose whole-number `column` is above `limit` (rows
+/// written past a point the run went back to), replacing the file atomically; returns how many
+/// went. A file without the column is left alone.
+pub fn drop_rows_after(path: &Path, column: &str, limit: u64) -> std::io::Result<usize> {
+    let csv_io = |e: csv::Error| std::io::Error::other(format!("{}: {e}", path.display()));
+    let mut reader = csv::ReaderBuilder::new()
+        .flexible(true)
+        .from_path(path)
+        .map_err(csv_io)?;
+    let headers = reader.headers().map_err(csv_io)?.clone();
+    let Some(at) = headers.iter().position(|c| c == column) else {
+        return Ok(0);
+    };
+    let mut kept = Vec::new();
+    let mut dropped = 0;
+    for record in reader.records() {
+        let record = record.map_err(csv_io)?;
+        match record.get(at).and_then(|v| v.parse::<u64>().ok()) {
+            Some(v) if v > limit => dropped += 1,
+            _ => kept.push(record),
+        }
+    }
+    if dropped == 0 {
+        return Ok(0);
+    }
+    let temporary = path.with_extension("csv.cut");
+    let written = (|| {
+        let mut writer = csv::Writer::from_path(&temporary).map_err(csv_io)?;
+        writer.write_record(&headers).map_err(csv_io)?;
+        for record in &kept {
+            writer.write_record(record).map_err(csv_io)?;
+        }
+        writer.flush()?;
+        std::fs::rename(&temporary, path)
+    })();
+    if let Err(e) = written {
+        let _ = std::fs::remove_file(&temporary);
+        return Err(named("rewrite", path, e));
+    }
+    Ok(dropped)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Rows past update 100 go, the header and the rest stay in order; a second cut drops
+    /// nothing and leaves the file as it was.
+    #[test]
+    fn rows_past_a_point_are_dropped_and_the_rest_kept() {
+        let path = std::env::temp_dir().join(format!("lsa-cut-{}.csv", std::process::id()));
+        std::fs::write(
+            &path,
+            "t,learner_updates,x\n1,50,a\n2,100,b\n3,150,c\n4,,d\n5,200,e\n",
+        )
+        .unwrap();
+        assert_eq!(drop_rows_after(&path, "learner_updates", 100).unwrap(), 2);
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert_eq!(text, "t,learner_updates,x\n1,50,a\n2,100,b\n4,,d\n");
+        assert_eq!(drop_rows_after(&path, "learner_updates", 100).unwrap(), 0);
+        assert_eq!(drop_rows_after(&path, "nothing", 0).unwrap(), 0);
+        assert_eq!(std::fs::read_to_string(&path).unwrap(), text);
+        std::fs::remove_file(path).unwrap();
+    }
 
     #[test]
     fn a_full_disk_is_told_from_other_errors_through_its_causes() {

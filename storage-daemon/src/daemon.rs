@@ -198,7 +198,19 @@ pub fn run(options: Options) -> Result<()> {
                 );
                 continue;
             }
-            state.observe_updates(ask.learner_updates);
+            if let Some(ahead) = state.observe_updates(ask.learner_updates) {
+                let behind = ask.learner_updates;
+                let path = run_dir.join(STORAGE_CSV);
+                let dropped = proto::run_files::drop_rows_after(&path, "learner_updates", behind)?;
+                csv = open_csv(&path)?;
+                info!(
+                    "the learner resumed at {behind} updates, {} before this daemon's snapshot \
+                     ({ahead}): counting from the learner's updates, keeping the {} goal states \
+                     held; {dropped} storage.csv rows past update {behind} dropped",
+                    ahead - behind,
+                    state.storage().len()
+                );
+            }
             let focus = state.focus().map_or(-1, |f| f as i32);
             let slots = state.draw_batch(ask.batch_size as usize).to_vec();
             let mut response = request

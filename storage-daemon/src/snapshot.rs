@@ -166,6 +166,7 @@ pub fn read(dir: &Path, config: &DaemonConfig) -> Result<State, SnapshotError> {
     state.queried = front.queried;
     state.learner_updates = front.learner_updates;
     state.decided_at = front.decided_at;
+    state.restored = true;
     Ok(state)
 }
 

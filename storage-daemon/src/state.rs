@@ -21,6 +21,9 @@ pub struct State {
     pub(crate) learner_updates: u64,
     /// Learner updates at the last focus decision.
     pub(crate) decided_at: u64,
+    /// Restored from a snapshot and not yet told the learner's count: the next count is taken
+    /// as it is, even below the snapshot's ([`State::observe_updates`]).
+    pub(crate) restored: bool,
     pub(crate) rng: Pcg64Mcg,
     scratch: Vec<u32>,
 }
@@ -66,6 +69,7 @@ impl State {
             queried: vec![0; n],
             learner_updates: 0,
             decided_at: 0,
+            restored: false,
             rng: Pcg64Mcg::new(0xcafe_f00d_d15e_a5e5 ^ ((config.seed as u128) << 64) | 1),
             scratch: Vec::new(),
             config,
@@ -148,11 +152,21 @@ impl State {
         Ok(())
     }
 
-    /// Takes the learner's update count; every `focus_interval` updates the focused target is
-    /// decided again from the rates now and at the previous decision.
-    pub fn observe_updates(&mut self, updates: u64) {
-        self.learner_updates = self.learner_updates.max(updates);
+    /// Takes the learner's count of updates from a SupCon request; the count only grows, and
+    /// adaptive sampling decides its focus at every boundary it passes. The first count after
+    /// a restore is the exception: a learner resumed from a checkpoint older than the daemon's
+    /// snapshot (after an unclean stop) counts from that checkpoint, and the daemon follows
+    /// it, keeping its goal states (real experience) and deciding again from there. Returns
+    /// the snapshot's count when it was ahead of the learner's.
+    pub fn observe_updates(&mut self, updates: u64) -> Option<u64> {
         let interval = self.config.focus_interval;
+        let mut ahead = None;
+        if std::mem::take(&mut self.restored) && updates < self.learner_updates {
+            ahead = Some(self.learner_updates);
+            self.learner_updates = updates;
+            self.decided_at = updates / interval * interval;
+        }
+        self.learner_updates = self.learner_updates.max(updates);
         let boundary = self.learner_updates / interval * interval;
         if boundary > self.decided_at {
             let current = self.windows.rates();
@@ -160,6 +174,7 @@ impl State {
             self.previous_rates = current;
             self.decided_at = boundary;
         }
+        ahead
     }
 
     /// The share of a SupCon batch each target should get under the sampling rule.
@@ -320,6 +335,44 @@ mod tests {
         assert_eq!(s.focus(), Some(2));
         s.observe_updates(149);
         assert_eq!(s.focus(), Some(2));
+    }
+
+    /// A restored daemon whose snapshot (7,561 updates) is ahead of the resumed learner (5,000)
+    /// takes the learner's count once and says how far ahead it was, keeps its goal states, and
+    /// decides its next focus at 5,050; later counts only grow. A daemon that was not restored
+    /// never goes back.
+    #[test]
+    fn after_a_restore_the_learners_count_is_taken_once_even_when_lower() {
+        let mut s = state("lsa");
+        let stack = [0u8; STACK_BYTES];
+        s.add_goal(goal(0), &stack).unwrap();
+        s.add_goal(goal(1), &stack).unwrap();
+        s.observe_updates(7_561);
+        let held = s.storage().len();
+        assert_eq!(held, 2);
+        assert_eq!(
+            s.observe_updates(5_000),
+            None,
+            "not restored: the count stays"
+        );
+        assert_eq!(s.learner_updates(), 7_561);
+
+        s.restored = true;
+        assert_eq!(s.observe_updates(5_000), Some(7_561));
+        assert_eq!((s.learner_updates(), s.decided_at), (5_000, 5_000));
+        assert_eq!(s.storage().len(), held);
+        assert_eq!(s.observe_updates(4_000), None);
+        assert_eq!(s.learner_updates(), 5_000);
+        s.observe_updates(5_050);
+        assert_eq!(s.decided_at, 5_050);
+
+        s.restored = true;
+        assert_eq!(
+            s.observe_updates(6_000),
+            None,
+            "a learner ahead is simply followed"
+        );
+        assert_eq!(s.learner_updates(), 6_000);
     }
 
     /// LSA with focus on target 1 and m = 0.7: B = 0.075 + 0.7 for it; with all four targets

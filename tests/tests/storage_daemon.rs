@@ -337,6 +337,71 @@ fn the_daemon_serves_its_rules_over_iceoryx2_and_comes_back_after_kill_9() {
     proto::services::remove_stale_files(&prefix).unwrap();
 }
 
+/// After an unclean stop the learner resumes from a checkpoint older than the daemon's
+/// snapshot: the restored daemon takes the learner's count (5,000, not the snapshot's 7,561),
+/// says how far apart they were, keeps its goal states, and drops the storage.csv rows written
+/// past update 5,000, so the curves do not run backwards.
+#[test]
+fn a_restored_daemon_follows_a_learner_that_resumed_behind_its_snapshot() {
+    let scratch = Scratch::new("daemon-clock");
+    let prefix = unique_prefix("daemon-clock");
+    let dir = scratch.path().join("run");
+    let dir_s = dir.to_str().unwrap();
+    let log = scratch.path().join("daemon.log");
+    let daemon = Process::start("storage-daemon", &daemon_args(dir_s, &prefix), &log);
+    let actor = Actor::open(&prefix);
+    for episode in 0..40 {
+        actor.send_goal(PROTOCOL_VERSION, (episode / 20) as u32, episode);
+    }
+    actor.distribution(|d| d.goal_states == 40);
+    let mut learner = DaemonClient::open(&prefix, RUN).unwrap();
+    drop(learner.request(80, 7_561, LONG).unwrap().expect("a batch"));
+    let rows =
+        || -> Vec<StorageRow> { proto::rows::read(&dir.join("storage.csv")).unwrap_or_default() };
+    wait_for("a storage.csv row at update 7,561", LONG, || {
+        rows()
+            .iter()
+            .any(|r| r.learner_updates == 7_561)
+            .then_some(())
+    });
+    assert!(daemon.signal_and_wait(libc::SIGTERM).success());
+
+    let daemon = Process::start("storage-daemon", &daemon_args(dir_s, &prefix), &log);
+    actor.distribution(|d| d.learner_updates == 7_561);
+    drop(learner.request(80, 5_000, LONG).unwrap().expect("a batch"));
+    wait_for("the daemon's line", LONG, || {
+        daemon
+            .log()
+            .contains("the learner resumed at 5000 updates")
+            .then_some(())
+    });
+    let text = daemon.log();
+    assert!(
+        text.contains("2561 before this daemon's snapshot (7561)"),
+        "{text}"
+    );
+    assert!(text.contains("keeping the 40 goal states held"), "{text}");
+    let d = actor.distribution(|d| d.learner_updates == 5_000);
+    assert_eq!(d.goal_states, 40);
+    drop(learner.request(80, 5_010, LONG).unwrap().expect("a batch"));
+    wait_for("a storage.csv row at update 5,010", LONG, || {
+        rows()
+            .iter()
+            .any(|r| r.learner_updates == 5_010)
+            .then_some(())
+    });
+    let counts: Vec<u64> = rows().iter().map(|r| r.learner_updates).collect();
+    assert!(counts.iter().all(|&u| u <= 5_010), "{counts:?}");
+    assert!(
+        counts.is_sorted(),
+        "the updates column runs backwards: {counts:?}"
+    );
+    assert!(daemon.signal_and_wait(libc::SIGTERM).success());
+    drop(actor);
+    drop(learner);
+    proto::services::remove_stale_files(&prefix).unwrap();
+}
+
 #[test]
 fn bad_configuration_is_one_line_and_starts_nothing() {
     let scratch = Scratch::new("daemon-bad");
