@@ -45,7 +45,7 @@ while [[ $# -gt 0 ]]; do
     esac
 done
 if [[ -z "$BIN" ]]; then
-    (cd "$ROOT" && cargo build --release --quiet -p actor -p storage-daemon -p learner -p deploy)
+    "$ROOT/deploy/build.sh" bench
     BIN="$ROOT/target/release"
 fi
 

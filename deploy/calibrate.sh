@@ -5,7 +5,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 episodes=${1:-1000000}
 seed=${2:-1}
-cargo build --release --quiet -p actor
+deploy/build.sh calibrate
 for map in studio studio-2n2h maze-2n2h studio-6n studio-3n3h studio-8n; do
     target/release/actor random --map "$map" --episodes "$episodes" --seed "$seed" --threads "$(nproc)"
     echo

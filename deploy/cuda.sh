@@ -239,8 +239,7 @@ for line in sys.stdin:
 # (about 690 MiB): `check` finds them on that machine.
 pack_bundle() {
     local stage exe bundle="$TARGET_DIR/bundle.tar.xz"
-    (cd "$ROOT" && nice -n 19 cargo build --release --quiet -p actor -p storage-daemon -p deploy) ||
-        die "the build of the CPU binaries failed"
+    nice -n 19 "$ROOT/deploy/build.sh" cuda || die "the build of the CPU binaries failed"
     stage="$(mktemp -d)"
     mkdir -p "$stage/target/cuda/release" "$stage/target/release"
     strip -o "$stage/target/cuda/release/learner" "$TARGET_DIR/release/learner"

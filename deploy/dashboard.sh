@@ -6,8 +6,5 @@
 #   deploy/dashboard.sh RUN_DIR... [--port P]
 set -euo pipefail
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"
-(cd "$ROOT" && cargo build --release --quiet -p deploy --bin dashboard) || {
-    echo "dashboard.sh: the build failed" >&2
-    exit 2
-}
+"$ROOT/deploy/build.sh" dashboard
 exec "$ROOT/target/release/dashboard" "$@"

@@ -47,7 +47,7 @@ done
 [[ -n "$OUT" ]] || die "--out is required"
 [[ " $METHODS " == *" $BASELINE "* ]] || die "the baseline \`$BASELINE\` is not among the methods ($METHODS)"
 if [[ -z "$BIN" ]]; then
-    (cd "$ROOT" && cargo build --release --quiet -p actor -p storage-daemon -p learner -p deploy) || die "the build failed"
+    "$ROOT/deploy/build.sh" experiment || exit 2
     BIN="$ROOT/target/release"
 fi
 mkdir -p "$OUT"

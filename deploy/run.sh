@@ -7,7 +7,7 @@
 # not yet evaluated (the last one included) are scored into eval.csv. An evaluator scores each
 # checkpoint as it appears meanwhile. `deploy/run.sh --help` lists the options.
 #
-# This script builds the binaries (unless --bin-dir names them) and hands over to the
+# This script builds the binaries (deploy/build.sh, unless --bin-dir names them) and hands over to the
 # supervisor (deploy/src), which checks every flag, holds the run directory's lock, writes
 # run.json and owns the processes: they die with it, even on kill -9.
 set -euo pipefail
@@ -23,11 +23,7 @@ for ((i = 0; i < ${#args[@]}; i++)); do
 done
 extra=(--runs-root "$ROOT/runs")
 if [[ -z "$BIN" ]]; then
-    echo "[run] building the binaries (release)"
-    (cd "$ROOT" && cargo build --release --quiet -p actor -p storage-daemon -p learner -p deploy) || {
-        echo "run.sh: the build failed" >&2
-        exit 2
-    }
+    "$ROOT/deploy/build.sh" run
     BIN="$ROOT/target/release"
     extra+=(--bin-dir "$BIN" --cuda-learner "$ROOT/target/cuda/release/learner")
 fi

@@ -28,7 +28,26 @@ fn build_once() {
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_string());
         let release = target_dir().file_name().is_some_and(|n| n == "release");
         let mut cmd = Command::new(cargo);
-        cmd.args(["build", "--quiet", "--bins"]);
+        // The set and the way of deploy/build.sh, so the scripts reuse this build. Without the
+        // variables cargo sets for a test: `ring`'s build script tracks CARGO_MANIFEST_DIR, and
+        // this test's value (tests/) would make the next build compile it and the TLS crates
+        // after it again.
+        for (key, _) in std::env::vars_os() {
+            let key = key.to_string_lossy();
+            let set_for_tests = ["CARGO_PKG_", "CARGO_BIN_EXE_", "CARGO_MANIFEST_"]
+                .iter()
+                .any(|p| key.starts_with(p))
+                || [
+                    "CARGO_CRATE_NAME",
+                    "CARGO_PRIMARY_PACKAGE",
+                    "CARGO_TARGET_TMPDIR",
+                ]
+                .contains(&key.as_ref());
+            if set_for_tests {
+                cmd.env_remove(key.as_ref());
+            }
+        }
+        cmd.args(["build", "--quiet"]);
         for package in PACKAGES {
             cmd.args(["-p", package]);
         }
