@@ -18,6 +18,7 @@ use std::time::Duration;
 
 use axum::Router;
 use axum::extract::State;
+use axum::http::Uri;
 use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::response::{Html, IntoResponse, Json};
 use axum::routing::get;
@@ -128,12 +129,18 @@ pub struct Rows {
     pub rows: Vec<Vec<String>>,
 }
 
-/// Sends every run's rows so far and then, every second, the new ones, until the page goes.
-async fn tail(runs: Vec<Watched>, tx: tokio::sync::mpsc::Sender<Result<Event, Infallible>>) {
+/// Sends every run's rows so far, then a `loaded` event, and then (unless `once`, which ends the
+/// stream there) every second the new rows, until the page goes.
+async fn tail(
+    runs: Vec<Watched>,
+    tx: tokio::sync::mpsc::Sender<Result<Event, Infallible>>,
+    once: bool,
+) {
     let mut tails: Vec<Vec<Tail>> = runs
         .iter()
         .map(|_| FILES.iter().map(|_| Tail::default()).collect())
         .collect();
+    let mut loaded = false;
     loop {
         for (run, watched) in runs.iter().enumerate() {
             for (k, file) in FILES.iter().enumerate() {
@@ -163,6 +170,12 @@ async fn tail(runs: Vec<Watched>, tx: tokio::sync::mpsc::Sender<Result<Event, In
                 }
             }
         }
+        if !std::mem::replace(&mut loaded, true) {
+            let sent = tx.send(Ok(Event::default().event("loaded").data(""))).await;
+            if once || sent.is_err() {
+                return;
+            }
+        }
         tokio::time::sleep(TAIL_EVERY).await;
     }
 }
@@ -175,9 +188,14 @@ async fn list(State(runs): State<Vec<Watched>>) -> Json<Vec<Watched>> {
     Json(runs)
 }
 
-async fn events(State(runs): State<Vec<Watched>>) -> impl IntoResponse {
+/// The event stream; `/events?once` ends after the rows there are (what a headless browser
+/// reads the page with: an open stream never lets its page go quiet).
+async fn events(State(runs): State<Vec<Watched>>, uri: Uri) -> impl IntoResponse {
+    let once = uri
+        .query()
+        .is_some_and(|q| q.split('&').any(|p| p == "once"));
     let (tx, rx) = tokio::sync::mpsc::channel(64);
-    tokio::spawn(tail(runs, tx));
+    tokio::spawn(tail(runs, tx, once));
     Sse::new(ReceiverStream::new(rx)).keep_alive(KeepAlive::default())
 }
 

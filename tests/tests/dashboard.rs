@@ -181,3 +181,157 @@ fn a_bad_run_directory_or_a_busy_port_is_one_line() {
     let out = run("dashboard", &[dir.to_str().unwrap(), "--port", &port]);
     assert_one_line_error(&out, 2, "choose another with --port", "a busy port");
 }
+
+/// Debian's Chromium, where this machine has it. CI installs it and sets
+/// `LSA_BROWSER_TESTS=required`, so there a missing browser fails the test; elsewhere the test
+/// says it was skipped.
+fn chromium() -> Option<&'static str> {
+    let found = ["/usr/bin/chromium", "/usr/bin/chromium-browser"]
+        .into_iter()
+        .find(|p| Path::new(p).exists());
+    if found.is_none() {
+        let required = std::env::var("LSA_BROWSER_TESTS").is_ok_and(|v| v == "required");
+        assert!(
+            !required,
+            "LSA_BROWSER_TESTS=required, but no chromium is installed"
+        );
+        eprintln!("skipped: no chromium here (apt-get install chromium runs this test)");
+    }
+    found
+}
+
+/// `chromium --headless` on `url` after `budget_ms` of the page's time: the DOM it ends with,
+/// and a screenshot at `png`.
+fn headless(browser: &str, url: &str, png: &Path, budget_ms: u32) -> String {
+    let profile = png.with_extension("profile");
+    let common = [
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-quic",
+        "--no-first-run",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+        "--hide-scrollbars",
+    ];
+    let budget = format!("--virtual-time-budget={budget_ms}");
+    let with_profile = |extra: &[&str]| {
+        // A hung browser fails the test instead of holding it.
+        let out = std::process::Command::new("timeout")
+            .args(["120", browser])
+            .args(common)
+            .arg(format!("--user-data-dir={}", profile.display()))
+            .arg(&budget)
+            .args(extra)
+            .arg(url)
+            .output()
+            .expect("start chromium");
+        assert!(
+            out.status.success(),
+            "chromium: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    };
+    let shot = format!("--screenshot={}", png.display());
+    with_profile(&["--window-size=1700,2300", &shot]);
+    with_profile(&["--dump-dom"])
+}
+
+/// The rows of the fixture's `file` (a real run's first rows): the header, then `n` rows made
+/// from them, the update column (`column`) stepped by `step` past the fixture's last row so
+/// that a long run's rows keep growing; storage.csv rows come as one report of all targets.
+fn rows_of(file: &str, column: &str, n: usize, step: u64) -> String {
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("fixtures/short-run")
+        .join(file);
+    let text = std::fs::read_to_string(fixture).unwrap();
+    let mut lines = text.lines();
+    let header = lines.next().unwrap();
+    let at = header.split(',').position(|c| c == column).unwrap();
+    let rows: Vec<Vec<String>> = lines
+        .map(|l| l.split(',').map(str::to_string).collect())
+        .collect();
+    // storage.csv: every row of one report shares its update count.
+    let per_report = rows.iter().filter(|r| r[at] == rows[0][at]).count();
+    let mut out = format!("{header}\n");
+    for i in 0..n {
+        let mut row = rows[(i * per_report) % rows.len()..][..per_report].to_vec();
+        for r in &mut row {
+            let base: u64 = r[at].parse().unwrap();
+            r[at] = (base + step * (i / (rows.len() / per_report)) as u64).to_string();
+            out.push_str(&r.join(","));
+            out.push('\n');
+        }
+    }
+    out
+}
+
+/// Every chart draws with 0, 1, 2 and many rows: the live page of four made-up runs of those
+/// sizes (from the first rows of a real run), in headless Chromium. Each canvas says what it
+/// drew (`data-drawn`: `empty` or its point count; `error: …` if its drawing threw); none may
+/// have thrown, each run shows its "N updates" line, and a single evaluation's x axis is not
+/// 5000 … 5001.
+#[test]
+fn every_chart_draws_with_no_one_two_and_many_rows() {
+    let Some(browser) = chromium() else {
+        return;
+    };
+    let scratch = Scratch::new("dashboard-sizes");
+    let sizes = [("none", 0), ("one", 1), ("two", 2), ("many", 400)];
+    let mut dirs = Vec::new();
+    for (name, n) in sizes {
+        let dir = scratch.path().join(name);
+        std::fs::create_dir_all(&dir).unwrap();
+        let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/short-run");
+        std::fs::copy(fixture.join("run.json"), dir.join("run.json")).unwrap();
+        let files = [
+            ("learner.csv", "updates", n, 200),
+            ("storage.csv", "learner_updates", n, 200),
+            ("eval.csv", "updates", n.min(40), 5_000),
+        ];
+        for (file, column, rows, step) in files {
+            std::fs::write(dir.join(file), rows_of(file, column, rows, step)).unwrap();
+        }
+        dirs.push(dir.to_str().unwrap().to_string());
+    }
+    let mut args: Vec<&str> = dirs.iter().map(String::as_str).collect();
+    args.extend(["--port", "0"]);
+    let page = Process::start("dashboard", &args, &scratch.path().join("dashboard.log"));
+    let url = format!("http://{}/?once", url_of(&page));
+    let dom = headless(browser, &url, &scratch.path().join("page.png"), 8_000);
+
+    let drawn: Vec<&str> = dom
+        .split("data-drawn=\"")
+        .skip(1)
+        .map(|rest| &rest[..rest.find('"').unwrap()])
+        .collect();
+    assert!(
+        dom.contains("data-loaded=\"yes\""),
+        "the rows never came:\n{dom}"
+    );
+    let charts = drawn.len() / sizes.len();
+    assert!(
+        charts >= 8 && drawn.len() == charts * sizes.len(),
+        "{drawn:?}\n{dom}"
+    );
+    assert!(!drawn.iter().any(|d| d.starts_with("error")), "{drawn:?}");
+    let (none, rest) = drawn.split_at(charts);
+    assert!(none.iter().all(|d| *d == "empty"), "no rows: {none:?}");
+    for (run, got) in rest.chunks(charts).enumerate() {
+        let empty: Vec<_> = got.iter().filter(|d| **d == "empty").collect();
+        // Sample richness is NaN until a target is sampled; every other chart has points.
+        assert!(empty.len() <= 1, "run {}: {got:?}", run + 1);
+    }
+    for status in ["0 updates", "72 updates", "256 updates"] {
+        assert!(
+            dom.contains(&format!(">{status}<")),
+            "no `{status}` line:\n{dom}"
+        );
+    }
+    assert!(
+        dom.contains("data-xrange=\"4500,5500\""),
+        "one evaluation's axis:\n{dom}"
+    );
+}
