@@ -350,6 +350,9 @@ fn a_restored_daemon_follows_a_learner_that_resumed_behind_its_snapshot() {
     let log = scratch.path().join("daemon.log");
     let daemon = Process::start("storage-daemon", &daemon_args(dir_s, &prefix), &log);
     let actor = Actor::open(&prefix);
+    // The daemon is up (it publishes) before the goal states go: a message sent earlier has
+    // no subscriber to reach.
+    actor.distribution(|_| true);
     for episode in 0..40 {
         actor.send_goal(PROTOCOL_VERSION, (episode / 20) as u32, episode);
     }
