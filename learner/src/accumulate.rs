@@ -21,7 +21,7 @@ use std::cell::Cell;
 
 use candle_core::{CpuStorage, InplaceOp1, InplaceOp2, Layout, Result, Storage, Tensor};
 
-use crate::optim::{clip_coefficient, grad_norm};
+use crate::optim::{clip_coefficient, grad_norm, sum_of_squares};
 use model::tensor_ops::{f32_slice, f32_slice_mut};
 
 /// Workers in the authors' code (`params.py`): the number of running sums.
@@ -59,7 +59,8 @@ impl Accumulators {
     /// Adds `grads` into the sum `step` falls to (`step` mod the number of sums), clips that
     /// sum to `max_norm` in place, and returns it (to step with) and its norm before the clip.
     /// A parameter without a gradient adds nothing. On the CPU the sum is added to and scaled
-    /// in place, its squares summed in the same pass (in f64, as [`grad_norm`] sums them).
+    /// in place, its squares summed in the same pass (in f64, as [`grad_norm`] sums them); a
+    /// clip that does not bind costs no second pass.
     pub fn add(
         &mut self,
         step: u64,
@@ -92,8 +93,9 @@ impl Accumulators {
             }
             grad_norm(&sum.iter().cloned().map(Some).collect::<Vec<_>>())?
         };
-        if let Some(max) = max_norm {
-            let scale = clip_coefficient(norm, max);
+        let scale = max_norm.map_or(1.0, |max| clip_coefficient(norm, max));
+        // Below the clip the sum stays as it is: no pass over it.
+        if scale < 1.0 {
             for s in sum.iter_mut() {
                 if s.device().is_cpu() {
                     s.inplace_op1(&ScaleInPlace(scale as f32))?;
@@ -114,8 +116,7 @@ struct AddInPlace {
 
 impl AddInPlace {
     fn add_squares(&self, values: &[f32]) {
-        let squares: f64 = values.iter().map(|&x| f64::from(x) * f64::from(x)).sum();
-        self.total.set(self.total.get() + squares);
+        self.total.set(self.total.get() + sum_of_squares(values));
     }
 
     /// The squares of a sum its parameter's missing gradient leaves as it was.

@@ -322,17 +322,20 @@ fn step_on_device(
     param.slice_set(&(param.detach() - step)?, 0, 0)
 }
 
+/// The sum of the squares of `values`, in f64: one tensor's part of [`grad_norm`].
+pub(crate) fn sum_of_squares(values: &[f32]) -> f64 {
+    values.iter().map(|&x| f64::from(x) * f64::from(x)).sum()
+}
+
 /// The global L2 norm of all gradients together, as PyTorch's `clip_grad_norm_` measures it.
 pub fn grad_norm(grads: &[Option<Tensor>]) -> Result<f64> {
-    let squares =
-        |values: &[f32]| -> f64 { values.iter().map(|&x| f64::from(x) * f64::from(x)).sum() };
     let mut sum = 0.0f64;
     let mut on_device = Vec::new();
     for grad in grads.iter().flatten() {
         let grad = grad.contiguous()?;
         let (storage, layout) = grad.storage_and_layout();
         match &*storage {
-            Storage::Cpu(cpu) => sum += squares(f32_slice(cpu, layout)?),
+            Storage::Cpu(cpu) => sum += sum_of_squares(f32_slice(cpu, layout)?),
             _ => on_device.push(grad.sqr()?.sum_all()?),
         }
     }
