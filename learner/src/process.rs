@@ -120,10 +120,6 @@ pub fn starting_point(options: &LearnerOptions, damaged: Damaged) -> Result<(Tra
         Trainer::new(policy, adam)
     };
     trainer.max_grad_norm = options.max_grad_norm;
-    if options.gradients == Gradients::Authors {
-        let params: Vec<_> = trainer.params().into_iter().map(|(_, t)| t).collect();
-        trainer.accumulators = Some(Accumulators::zeros(AUTHORS_WORKERS, &params)?);
-    }
     let checkpoints = list_checkpoints(&options.run_dir).with_context(|| {
         format!(
             "cannot list the checkpoints of {}",
@@ -141,7 +137,13 @@ pub fn starting_point(options: &LearnerOptions, damaged: Damaged) -> Result<(Tra
             "cannot resume {}: it holds no checkpoint",
             options.run_dir.display()
         ),
-        (None, false) => Ok((trainer, Counters::default())),
+        (None, false) => {
+            if options.gradients == Gradients::Authors {
+                let params: Vec<_> = trainer.params().into_iter().map(|(_, t)| t).collect();
+                trainer.accumulators = Some(Accumulators::zeros(AUTHORS_WORKERS, &params)?);
+            }
+            Ok((trainer, Counters::default()))
+        }
         (Some(_), true) => {
             let loaded = resume_from_newest_good(options, checkpoints, &trainer, damaged)?;
             let recorded = match &loaded.accumulators {
@@ -163,9 +165,7 @@ pub fn starting_point(options: &LearnerOptions, damaged: Damaged) -> Result<(Tra
                     options.adam_eps
                 );
             }
-            if loaded.accumulators.is_some() {
-                trainer.accumulators = loaded.accumulators;
-            }
+            trainer.accumulators = loaded.accumulators;
             trainer.optimizer = loaded.optimizer;
             if let (Some(ngu), Some(frames)) = (&mut trainer.ngu, loaded.frames) {
                 let (mean, std) = frames.normalisation();
