@@ -25,19 +25,28 @@ pub const RUN_LOG_FILE: &str = "run.log";
 /// Writes `text` and a newline to stdout (while it takes writes) and to the run log (once
 /// open), as one write each so that lines of several threads do not interleave.
 pub fn line(text: &str) {
-    let mut bytes = Vec::with_capacity(text.len() + 1);
-    bytes.extend_from_slice(text.as_bytes());
-    bytes.push(b'\n');
+    let bytes = with_newline(text);
     if !STDOUT_GONE.load(Ordering::Relaxed) {
         let mut out = std::io::stdout().lock();
         if out.write_all(&bytes).and_then(|()| out.flush()).is_err() {
             STDOUT_GONE.store(true, Ordering::Relaxed);
         }
     }
-    let mut log = RUN_LOG.lock().unwrap_or_else(|e| e.into_inner());
-    if let Some(file) = log.as_mut() {
+    to_run_log(&bytes);
+}
+
+fn with_newline(text: &str) -> Vec<u8> {
+    let mut bytes = Vec::with_capacity(text.len() + 1);
+    bytes.extend_from_slice(text.as_bytes());
+    bytes.push(b'\n');
+    bytes
+}
+
+/// Appends `bytes` to the run log, once it is open, in one write.
+fn to_run_log(bytes: &[u8]) {
+    if let Some(file) = RUN_LOG.lock().unwrap_or_else(|e| e.into_inner()).as_mut() {
         // A full disk must not stop the run either; the run itself reports it.
-        let _ = file.write_all(&bytes);
+        let _ = file.write_all(bytes);
     }
 }
 
@@ -56,16 +65,12 @@ pub fn open_run_log(dir: &Path, what: &str) -> std::io::Result<()> {
 /// Writes the stop line (`how` the run ended) to both and closes the run log.
 pub fn close_run_log(how: &str) {
     line(&format!("[run] ==== stopped {} · {how}", crate::utc_now()));
-    if let Some(mut file) = RUN_LOG.lock().unwrap_or_else(|e| e.into_inner()).take() {
-        let _ = file.flush();
-    }
+    RUN_LOG.lock().unwrap_or_else(|e| e.into_inner()).take();
 }
 
 /// Writes `text` to stderr (ignoring a closed one, as [`line`] does stdout) and to the run log.
 pub fn error(text: &str) {
-    let _ = writeln!(std::io::stderr().lock(), "{text}");
-    let mut log = RUN_LOG.lock().unwrap_or_else(|e| e.into_inner());
-    if let Some(file) = log.as_mut() {
-        let _ = writeln!(file, "{text}");
-    }
+    let bytes = with_newline(text);
+    let _ = std::io::stderr().lock().write_all(&bytes);
+    to_run_log(&bytes);
 }
