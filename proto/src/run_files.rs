@@ -176,21 +176,34 @@ pub fn drop_rows_after(path: &Path, column: &str, limit: u64) -> std::io::Result
     if dropped == 0 {
         return Ok(0);
     }
-    let temporary = path.with_extension("csv.cut");
-    let written = (|| {
-        let mut writer = csv::Writer::from_path(&temporary).map_err(csv_io)?;
-        writer.write_record(&headers).map_err(csv_io)?;
-        for record in &kept {
-            writer.write_record(record).map_err(csv_io)?;
-        }
-        writer.flush()?;
-        std::fs::rename(&temporary, path)
-    })();
-    if let Err(e) = written {
-        let _ = std::fs::remove_file(&temporary);
-        return Err(named("rewrite", path, e));
-    }
+    replace_csv(path, "csv.cut", |writer| {
+        writer.write_record(&headers)?;
+        kept.iter()
+            .try_for_each(|record| writer.write_record(record))
+    })
+    .map_err(|e| named("rewrite", path, e))?;
     Ok(dropped)
+}
+
+/// Replaces the CSV file `path` with what `write` writes: to `path` with `extension` first,
+/// renamed over it once whole; the temporary file goes again on any failure.
+fn replace_csv(
+    path: &Path,
+    extension: &str,
+    write: impl FnOnce(&mut csv::Writer<std::fs::File>) -> csv::Result<()>,
+) -> std::io::Result<()> {
+    let temporary = path.with_extension(extension);
+    let written = csv::Writer::from_path(&temporary)
+        .and_then(|mut writer| {
+            write(&mut writer)?;
+            Ok(writer.flush()?)
+        })
+        .map_err(std::io::Error::other)
+        .and_then(|()| std::fs::rename(&temporary, path));
+    if written.is_err() {
+        let _ = std::fs::remove_file(&temporary);
+    }
+    written
 }
 
 #[cfg(test)]
@@ -385,25 +398,20 @@ pub fn upgrade_csv_columns(path: &Path, header: &str) -> Result<bool, CsvUpgrade
             column: foreign.clone(),
         });
     }
-    let temporary = path.with_extension("csv.upgrade");
-    let mut writer = csv::Writer::from_path(&temporary).map_err(csv_io)?;
-    writer.write_record(&new).map_err(csv_io)?;
-    for record in reader.records() {
-        let record = record.map_err(csv_io)?;
-        let row = new.iter().map(|c| {
-            old.iter()
-                .position(|o| o == c)
-                .and_then(|i| record.get(i))
-                .unwrap_or("")
-        });
-        writer.write_record(row).map_err(csv_io)?;
-    }
-    writer
-        .flush()
-        .and_then(|()| std::fs::rename(&temporary, path))
-        .map_err(|e| {
-            let _ = std::fs::remove_file(&temporary);
-            io(e)
-        })?;
+    replace_csv(path, "csv.upgrade", |writer| {
+        writer.write_record(&new)?;
+        for record in reader.records() {
+            let record = record?;
+            let row = new.iter().map(|c| {
+                old.iter()
+                    .position(|o| o == c)
+                    .and_then(|i| record.get(i))
+                    .unwrap_or("")
+            });
+            writer.write_record(row)?;
+        }
+        Ok(())
+    })
+    .map_err(io)?;
     Ok(true)
 }
