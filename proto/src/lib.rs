@@ -20,6 +20,7 @@ pub mod gradients;
 pub mod manifest;
 pub mod maps;
 pub mod methods;
+pub mod packed;
 pub mod querying;
 pub mod rollout;
 pub mod rows;
@@ -159,8 +160,16 @@ mod tests {
                 0xab,
                 size_of::<SamplingResponse>(),
             );
-            let batch = [(1u32, &stack[..]), (3, &stack[..])];
-            SamplingResponse::fill(response.as_mut_ptr(), (0x77, 5, -1), batch.into_iter());
+            let filled = SamplingResponse::fill(
+                response.as_mut_ptr(),
+                (0x77, 5, -1),
+                &[1, 3],
+                |_, room: &mut [u8]| -> Result<(), ()> {
+                    room.copy_from_slice(&stack);
+                    Ok(())
+                },
+            );
+            assert_eq!(filled, Ok(()));
             response.assume_init()
         };
         assert_eq!(

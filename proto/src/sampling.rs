@@ -61,21 +61,25 @@ versioned!(SamplingResponse, "sampling-response");
 
 impl SamplingResponse {
     /// Writes a whole response at `out` (a loaned, uninitialised sample): this build's
-    /// protocol version, the header, the labels and stacks of `batch` (at most
-    /// `MAX_SUPCON_BATCH`), zeros after them; no field is left unwritten.
+    /// protocol version, the header, the `labels` (at most `MAX_SUPCON_BATCH`), the stack of
+    /// each written by `stack(i, room)` into its place, and zeros after them; no field is left
+    /// unwritten. The first error of `stack` is returned, after every field is written.
     ///
     /// # Safety
     /// `out` must be valid for writes of one `SamplingResponse`.
-    pub unsafe fn fill<'a>(
+    pub unsafe fn fill<E>(
         out: *mut SamplingResponse,
         (run_id, request_id, focused_target): (u64, u64, i32),
-        batch: impl ExactSizeIterator<Item = (u32, &'a [u8])>,
-    ) {
-        use std::ptr::{addr_of_mut, copy_nonoverlapping, write_bytes};
-        let count = batch.len();
+        labels: &[u32],
+        mut stack: impl FnMut(usize, &mut [u8]) -> Result<(), E>,
+    ) -> Result<(), E> {
+        use std::ptr::{addr_of_mut, write_bytes};
+        let count = labels.len();
         assert!(count <= MAX_SUPCON_BATCH, "a batch of {count}");
+        let mut first_error = Ok(());
         // SAFETY: the caller's `out` is valid for one `SamplingResponse`; each field is
-        // written once, the stacks in full.
+        // written once. The stacks' bytes are zeroed before `stack` sees them, so the slice it
+        // gets is initialised memory of the sample.
         unsafe {
             addr_of_mut!((*out).version).write(crate::PROTOCOL_VERSION);
             addr_of_mut!((*out).count).write(count as u32);
@@ -83,17 +87,19 @@ impl SamplingResponse {
             addr_of_mut!((*out).request_id).write(request_id);
             addr_of_mut!((*out).focused_target).write(focused_target);
             addr_of_mut!((*out).reserved).write(0);
-            let mut labels = [0u32; MAX_SUPCON_BATCH];
+            let mut all = [0u32; MAX_SUPCON_BATCH];
+            all[..count].copy_from_slice(labels);
+            addr_of_mut!((*out).labels).write(all);
             let stacks = addr_of_mut!((*out).observations) as *mut u8;
-            for (i, (label, stack)) in batch.enumerate() {
-                assert_eq!(stack.len(), STACK_BYTES, "one stack");
-                labels[i] = label;
-                copy_nonoverlapping(stack.as_ptr(), stacks.add(i * STACK_BYTES), STACK_BYTES);
+            write_bytes(stacks, 0, MAX_SUPCON_BATCH * STACK_BYTES);
+            for i in 0..count {
+                let room = std::slice::from_raw_parts_mut(stacks.add(i * STACK_BYTES), STACK_BYTES);
+                if let (Err(e), Ok(())) = (stack(i, room), &first_error) {
+                    first_error = Err(e);
+                }
             }
-            addr_of_mut!((*out).labels).write(labels);
-            let used = count * STACK_BYTES;
-            write_bytes(stacks.add(used), 0, MAX_SUPCON_BATCH * STACK_BYTES - used);
         }
+        first_error
     }
 }
 

@@ -6,7 +6,12 @@
 //! window, targets, FIFO position, learner updates, the update of the last focus decision and
 //! the focus (−1 for none); per target the totals `M_x`, `k_x`, the training episodes, the
 //! previous rates and the success window's outcomes; the entries of the occupied slots in slot
-//! order; their stacks back to back; last, a checksum of everything before it.
+//! order; their stacks; last, a checksum of everything before it.
+//!
+//! Format 2 holds each stack packed (`crate::packed`): a table of the packed lengths, one u32
+//! per entry, then the packed stacks back to back. Format 1, written before the storage was
+//! packed, holds the raw stacks back to back (28,224 bytes each) and is still read: the daemon
+//! packs its stacks as it loads them and writes format 2 from then on.
 //!
 //! A file that is truncated, foreign, corrupt, of another format, or of another map, capacity
 //! or window is an error naming the file and what is wrong.
@@ -20,8 +25,10 @@ use crate::run_files::SNAPSHOT_FILE;
 
 /// The file's first bytes.
 pub const MAGIC: &[u8; 8] = b"LSAGOALS";
-/// Bump when the layout changes.
-pub const FORMAT: u32 = 1;
+/// The format written; bump when the layout changes.
+pub const FORMAT: u32 = 2;
+/// The format of the raw stacks, still read.
+pub const RAW_FORMAT: u32 = 1;
 
 /// Why a snapshot could not be written or read.
 #[derive(Debug, thiserror::Error)]
@@ -41,7 +48,7 @@ pub enum SnapshotError {
         path: PathBuf,
     },
     /// It was written by another layout.
-    #[error("snapshot {path}: format {found}, this daemon reads format {FORMAT}")]
+    #[error("snapshot {path}: format {found}, this daemon reads formats {RAW_FORMAT} and {FORMAT}")]
     Format {
         /// The file.
         path: PathBuf,
@@ -250,6 +257,8 @@ pub struct EntryRecord {
 
 /// Everything of a snapshot before its stacks, checked for consistency with itself only.
 pub struct Front {
+    /// The layout: [`FORMAT`], or [`RAW_FORMAT`] for a snapshot of raw stacks.
+    pub format: u32,
     /// The map.
     pub map: String,
     /// The storage's capacity.
@@ -276,6 +285,8 @@ pub struct Front {
     pub histories: Vec<Vec<u8>>,
     /// The occupied slots' records, in slot order.
     pub entries: Vec<EntryRecord>,
+    /// Format 2: each entry's packed length, in slot order (empty in format 1).
+    pub packed_lengths: Vec<u32>,
 }
 
 /// The settings a snapshot must have been made with to be read back.
@@ -368,7 +379,7 @@ pub fn read_front<R: Read>(
         return Err(SnapshotError::Foreign { path });
     }
     let format = r.u32("format")?;
-    if format != FORMAT {
+    if format != FORMAT && format != RAW_FORMAT {
         return Err(SnapshotError::Format {
             path,
             found: format,
@@ -418,7 +429,13 @@ pub fn read_front<R: Read>(
     }
 
     let held = r.u64("entries")? as usize;
-    if (held as u64).saturating_mul(24 + STACK_BYTES as u64) > file_len {
+    // The least each entry costs: its record and a raw stack, or its record and a length.
+    let least = if format == RAW_FORMAT {
+        24 + STACK_BYTES as u64
+    } else {
+        24 + 4
+    };
+    if (held as u64).saturating_mul(least) > file_len {
         return Err(SnapshotError::Truncated {
             path,
             part: "entries",
@@ -445,7 +462,31 @@ pub fn read_front<R: Read>(
             arrival_update: u64::from_le_bytes(raw[16..24].try_into().unwrap()),
         });
     }
+    let mut packed_lengths = Vec::new();
+    if format == FORMAT {
+        packed_lengths.reserve(held);
+        let most = crate::packed::max_packed_bytes() as u32;
+        let mut total = 0u64;
+        for slot in 0..held {
+            let len = r.u32("packed lengths")?;
+            if len == 0 || len > most {
+                return Err(corrupt(
+                    &path,
+                    format!("slot {slot}'s stack packed into {len} bytes (at most {most})"),
+                ));
+            }
+            total += u64::from(len);
+            packed_lengths.push(len);
+        }
+        if total > file_len {
+            return Err(SnapshotError::Truncated {
+                path,
+                part: "stacks",
+            });
+        }
+    }
     Ok(Front {
+        format,
         map,
         capacity,
         targets: n,
@@ -459,6 +500,7 @@ pub fn read_front<R: Read>(
         previous_rates,
         histories,
         entries,
+        packed_lengths,
     })
 }
 
@@ -474,8 +516,9 @@ pub struct NewestGoalStates {
 }
 
 /// Reads the newest `per_target` goal states of each target from `dir/storage.snapshot`,
-/// seeking to their stacks rather than reading the whole file (a full storage is 2.8 GB), so
-/// the checksum is not verified. The file is opened once: a snapshot renamed over it meanwhile
+/// seeking to their stacks rather than reading the whole file (a full storage is 0.3 GB packed,
+/// 2.8 GB in format 1), so the checksum is not verified; a packed stack that does not unpack
+/// is a corrupt file. The file is opened once: a snapshot renamed over it meanwhile
 /// does not change what is read.
 pub fn newest_goal_states(
     dir: &Path,
@@ -492,6 +535,23 @@ pub fn newest_goal_states(
         source,
     };
     let held = front.entries.len() as u64;
+    // Where each slot's stack starts, from the stacks' first byte, and how long it is there.
+    let (starts, lengths): (Vec<u64>, Vec<u64>) = if front.format == RAW_FORMAT {
+        (0..held)
+            .map(|slot| (slot * STACK_BYTES as u64, STACK_BYTES as u64))
+            .unzip()
+    } else {
+        let mut at = 0;
+        front
+            .packed_lengths
+            .iter()
+            .map(|&len| {
+                at += u64::from(len);
+                (at - u64::from(len), u64::from(len))
+            })
+            .unzip()
+    };
+    let mut unpacker = crate::packed::Unpacker::new();
     let mut stacks = vec![Vec::new(); front.targets];
     // Slot `inserted mod capacity` is written next, so the newest is the one before it; `age`
     // never exceeds `inserted - 1`.
@@ -504,10 +564,10 @@ pub fn newest_goal_states(
             }
             continue;
         }
-        let mut stack = vec![0u8; STACK_BYTES];
-        file.seek(SeekFrom::Start(stacks_at + slot * STACK_BYTES as u64))
+        let mut stored = vec![0u8; lengths[slot as usize] as usize];
+        file.seek(SeekFrom::Start(stacks_at + starts[slot as usize]))
             .map_err(io)?;
-        file.read_exact(&mut stack).map_err(|source| {
+        file.read_exact(&mut stored).map_err(|source| {
             if source.kind() == io::ErrorKind::UnexpectedEof {
                 SnapshotError::Truncated {
                     path: path.clone(),
@@ -517,6 +577,15 @@ pub fn newest_goal_states(
                 io(source)
             }
         })?;
+        let stack = if front.format == RAW_FORMAT {
+            stored
+        } else {
+            let mut stack = vec![0u8; STACK_BYTES];
+            unpacker
+                .unpack(&stored, &mut stack)
+                .map_err(|why| corrupt(&path, format!("slot {slot}: {why}")))?;
+            stack
+        };
         stacks[label].push(stack);
     }
     Ok(NewestGoalStates {

@@ -2,7 +2,9 @@
 //!
 //! It measures what the learner and the actors feel: the rate at which goal states are taken
 //! in, the round trip of a SupCon batch request with the storage full, the daemon's resident
-//! memory, and how long SIGTERM takes with its final snapshot.
+//! memory, and how long SIGTERM takes with its final snapshot. The goal states are those of
+//! random play on Studio-2N2H (`played`), cycled up to the capacity, so that they pack as a
+//! run's do; a first table times zstd's levels on them in this process.
 
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
@@ -12,10 +14,12 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use iceoryx2::prelude::*;
 use proto::goal::GoalState;
-use proto::{PROTOCOL_VERSION, STACK_BYTES, ServiceNames, run_config};
+use proto::packed::{Packer, Unpacker};
+use proto::sampling_client::DaemonClient;
+use proto::{MapName, STACK_BYTES, ServiceNames, run_config};
 use serde_json::json;
 
-use proto::sampling_client::DaemonClient;
+use crate::played;
 
 /// Options of the benchmark.
 #[derive(Args)]
@@ -29,6 +33,15 @@ pub struct BenchArgs {
     /// Stacks per batch.
     #[arg(long, default_value_t = 80)]
     batch: usize,
+    /// Distinct goal states of random play, cycled up to the capacity.
+    #[arg(long, default_value_t = 1_000)]
+    distinct: usize,
+    /// The zstd level the daemon under test packs at.
+    #[arg(long, default_value_t = proto::packed::DEFAULT_LEVEL)]
+    compression_level: i32,
+    /// The levels of the codec table (none: no table).
+    #[arg(long, value_delimiter = ',', default_value = "1,3,5,9,19")]
+    levels: Vec<i32>,
     /// Seconds of requests against a daemon writing snapshots in the background.
     #[arg(long, default_value_t = 20.0)]
     busy_secs: f64,
@@ -66,8 +79,15 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
 
 /// Runs the benchmark and prints its table.
 pub fn run(args: BenchArgs) -> Result<()> {
-    if args.capacity < 80 || args.requests == 0 {
-        bail!("the benchmark needs a capacity of at least 80 and at least one request");
+    if args.capacity < 80 || args.requests == 0 || args.distinct == 0 {
+        bail!(
+            "the benchmark needs a capacity of at least 80, at least one request and at least \
+             one distinct goal state"
+        );
+    }
+    Packer::new(args.compression_level).map_err(anyhow::Error::msg)?;
+    for &level in &args.levels {
+        Packer::new(level).map_err(anyhow::Error::msg)?;
     }
     let prefix = format!("bench-{}", std::process::id());
     let dir = std::env::temp_dir().join(format!("lsa-daemon-bench-{}", std::process::id()));
@@ -79,13 +99,44 @@ pub fn run(args: BenchArgs) -> Result<()> {
     result
 }
 
+/// Per level: mean packed bytes per stack, µs to pack one, µs to unpack one, over `goals`.
+fn codec_table(goals: &[(u32, Vec<u8>)], levels: &[i32]) -> Result<Vec<(i32, f64, f64, f64)>> {
+    let mut rows = Vec::new();
+    let mut unpacker = Unpacker::new();
+    let mut out = vec![0u8; STACK_BYTES];
+    for &level in levels {
+        let mut packer = Packer::new(level).map_err(anyhow::Error::msg)?;
+        let started = Instant::now();
+        let packed: Vec<Box<[u8]>> = goals.iter().map(|(_, s)| packer.pack(s)).collect();
+        let pack_us = started.elapsed().as_secs_f64() * 1e6 / goals.len() as f64;
+        let started = Instant::now();
+        for p in &packed {
+            unpacker.unpack(p, &mut out).map_err(anyhow::Error::msg)?;
+        }
+        let unpack_us = started.elapsed().as_secs_f64() * 1e6 / goals.len() as f64;
+        let bytes = packed.iter().map(|p| p.len()).sum::<usize>() as f64 / goals.len() as f64;
+        rows.push((level, bytes, pack_us, unpack_us));
+    }
+    Ok(rows)
+}
+
 fn measure(args: &BenchArgs, prefix: &str, dir: &std::path::Path) -> Result<()> {
+    let goals = played::random_goal_states(MapName::Studio2N2H, args.distinct, 1);
+    // The codec table's sample: level 19 takes tens of milliseconds a stack.
+    let codec = codec_table(&goals[..goals.len().min(200)], &args.levels)?;
+    let mut packer = Packer::new(args.compression_level).map_err(anyhow::Error::msg)?;
+    let packed_once: Vec<usize> = goals.iter().map(|(_, s)| packer.pack(s).len()).collect();
+    let packed_mb = (0..args.capacity)
+        .map(|i| packed_once[i % goals.len()] as f64)
+        .sum::<f64>()
+        / 1e6;
     let log = std::fs::File::create(dir.join("daemon.log"))?;
     let child = Command::new(std::env::current_exe()?)
         .args(["run", "--prefix", prefix, "--run-dir"])
         .arg(dir.join("run"))
         .args(["--capacity", &args.capacity.to_string()])
         .args(["--warmup", &args.capacity.min(1_000).to_string()])
+        .args(["--compression-level", &args.compression_level.to_string()])
         .args(["--snapshot-secs", "1e9", "--report-secs", "1e9"])
         .stdout(Stdio::from(log))
         .spawn()
@@ -123,25 +174,27 @@ fn measure(args: &BenchArgs, prefix: &str, dir: &std::path::Path) -> Result<()> 
     stored(Instant::now() + Duration::from_secs(30))?;
 
     // Ingest: goal states as actors send them, into shared memory, as fast as they go.
-    let goals = proto::goal::open_service(&node, &names)?
+    let publisher = proto::goal::open_service(&node, &names)?
         .publisher_builder()
         .create()
         .map_err(|e| anyhow::anyhow!("goal publisher: {e:?}"))?;
     let started = Instant::now();
     for i in 0..args.capacity {
-        let sample = goals
+        let (label, stack) = &goals[i % goals.len()];
+        let mut sample = publisher
             .loan_uninit()
             .map_err(|e| anyhow::anyhow!("loan: {e:?}"))?;
-        let sample = sample.write_payload(GoalState {
-            version: PROTOCOL_VERSION,
-            actor_id: 0,
-            // The daemon under test runs outside a supervised run: run id 0.
-            run_id: 0,
-            episode_id: i as u64,
-            label: (i % 4) as u32,
-            reserved: 0,
-            observation: [(i % 251) as u8; STACK_BYTES],
-        });
+        // SAFETY: `fill` writes every field of the loaned `GoalState`. The daemon under test
+        // runs outside a supervised run: run id 0.
+        let sample = unsafe {
+            GoalState::fill(
+                sample.payload_mut().as_mut_ptr(),
+                (0, 0, i as u64),
+                *label,
+                stack,
+            );
+            sample.assume_init()
+        };
         sample.send().map_err(|e| anyhow::anyhow!("send: {e:?}"))?;
     }
     while stored(Instant::now() + Duration::from_secs(30))? < args.capacity as u64 {
@@ -195,6 +248,7 @@ fn measure(args: &BenchArgs, prefix: &str, dir: &std::path::Path) -> Result<()> 
         .arg(dir.join("run"))
         .args(["--capacity", &args.capacity.to_string()])
         .args(["--warmup", &args.capacity.min(1_000).to_string()])
+        .args(["--compression-level", &args.compression_level.to_string()])
         .args(["--snapshot-secs", "1", "--report-secs", "1e9"])
         .stdout(Stdio::from(std::fs::File::create(&log_path)?))
         .spawn()
@@ -236,6 +290,12 @@ fn measure(args: &BenchArgs, prefix: &str, dir: &std::path::Path) -> Result<()> 
                           "max": percentile(&times, 1.0), "mean": mean},
         "daemon_resident_mb": rss,
         "stacks_mb": stack_mb,
+        "compression_level": args.compression_level,
+        "stacks_packed_mb": packed_mb,
+        "codec": codec.iter().map(|&(level, bytes, pack_us, unpack_us)| json!({
+            "level": level, "bytes_per_stack": bytes, "ratio": STACK_BYTES as f64 / bytes,
+            "pack_us": pack_us, "unpack_us": unpack_us,
+        })).collect::<Vec<_>>(),
         "sigterm_to_exit_s": stop,
         "snapshot_mb": snapshot_mb,
         "restart_to_serving_s": restart,
@@ -250,8 +310,28 @@ fn measure(args: &BenchArgs, prefix: &str, dir: &std::path::Path) -> Result<()> 
         return Ok(());
     }
     println!(
-        "storage-daemon bench: capacity {}, {} requests of {} stacks",
-        args.capacity, args.requests, args.batch
+        "zstd on {} goal states of random play (Studio-2N2H), one stack a frame",
+        goals.len().min(200)
+    );
+    println!(
+        "{:>5} {:>14} {:>7} {:>12} {:>14}",
+        "level", "bytes/stack", "ratio", "pack (µs)", "unpack (µs)"
+    );
+    for &(level, bytes, pack_us, unpack_us) in &codec {
+        println!(
+            "{level:>5} {bytes:>14.0} {:>6.1}× {pack_us:>12.1} {unpack_us:>14.1}",
+            STACK_BYTES as f64 / bytes
+        );
+    }
+    println!();
+    println!(
+        "storage-daemon bench: capacity {}, {} requests of {} stacks, level {}, {} distinct \
+         goal states",
+        args.capacity,
+        args.requests,
+        args.batch,
+        args.compression_level,
+        goals.len()
     );
     println!("{:<44} {:>12}", "measure", "value");
     println!(
@@ -273,7 +353,8 @@ fn measure(args: &BenchArgs, prefix: &str, dir: &std::path::Path) -> Result<()> 
     }
     println!("{:<44} {:>12.3}", "batch round trip, mean (ms)", mean);
     println!("{:<44} {:>12.0}", "daemon resident memory (MB)", rss);
-    println!("{:<44} {:>12.0}", "of which stacks (MB)", stack_mb);
+    println!("{:<44} {:>12.0}", "stacks, raw (MB)", stack_mb);
+    println!("{:<44} {:>12.0}", "stacks, packed (MB)", packed_mb);
     println!(
         "{:<44} {:>12.2}",
         "SIGTERM to exit, final snapshot (s)", stop

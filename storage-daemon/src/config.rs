@@ -127,6 +127,10 @@ pub fn preset(name: &str) -> Result<(Sampling, Querying), String> {
         })
 }
 
+fn default_compression_level() -> i32 {
+    proto::packed::DEFAULT_LEVEL
+}
+
 /// The daemon's resolved configuration, as written to `storage-daemon.json`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -153,6 +157,10 @@ pub struct DaemonConfig {
     pub tau_a: f64,
     /// Seconds between storage snapshots.
     pub snapshot_secs: f64,
+    /// The zstd level goal states are packed at (`proto::packed`); a run written before the
+    /// storage was packed reads as the default.
+    #[serde(default = "default_compression_level")]
+    pub compression_level: i32,
     /// Seconds between two rows of `storage.csv`.
     pub report_secs: f64,
     /// Seed of the sampler.
@@ -175,6 +183,7 @@ impl DaemonConfig {
             focus_interval: 50,
             tau_a: 60.0,
             snapshot_secs: 60.0,
+            compression_level: proto::packed::DEFAULT_LEVEL,
             report_secs: 10.0,
             seed: 1,
         })
@@ -213,6 +222,7 @@ impl DaemonConfig {
         if !(self.tau_a > 0.0 && self.tau_a.is_finite()) {
             return Err(format!("τa (tau-a) must be positive (got {})", self.tau_a));
         }
+        proto::packed::Packer::new(self.compression_level)?;
         for (name, v) in [
             ("snapshot interval", self.snapshot_secs),
             ("report interval", self.report_secs),
@@ -270,7 +280,8 @@ mod tests {
         let good = DaemonConfig::new(MapName::Studio2N2H, "lsa").unwrap();
         assert_eq!(good.validate(), Ok(()));
         type Change = fn(&mut DaemonConfig);
-        let cases: [(&str, Change); 6] = [
+        let cases: [(&str, Change); 7] = [
+            ("compression level 40", |c| c.compression_level = 40),
             ("capacity", |c| c.capacity = 0),
             ("m (focus share)", |c| c.focus_share = 1.5),
             ("τa", |c| c.tau_a = 0.0),
@@ -291,6 +302,10 @@ mod tests {
         let c = DaemonConfig::new(MapName::Studio2N2H, "gdan").unwrap();
         let json = serde_json::to_string(&c).unwrap();
         assert_eq!(serde_json::from_str::<DaemonConfig>(&json).unwrap(), c);
+        // A run from before the storage was packed has no level: it reads as the default.
+        let old = json.replacen("\"compression_level\":3,", "", 1);
+        assert_ne!(old, json);
+        assert_eq!(serde_json::from_str::<DaemonConfig>(&old).unwrap(), c);
         let bad = json.replacen("\"window\"", "\"windw\"", 1);
         let err = serde_json::from_str::<DaemonConfig>(&bad).unwrap_err();
         assert!(err.to_string().contains("windw"), "{err}");

@@ -24,7 +24,7 @@ use proto::rows::{StorageRow, header, rounded};
 use proto::run_files::{CsvFile, DAEMON_JSON, STORAGE_CSV};
 use proto::sampling::{MAX_SUPCON_BATCH, SamplingRequest, SamplingResponse};
 use proto::usage::Refusals;
-use proto::{MAX_TARGETS, PROTOCOL_VERSION, ServiceNames, Versioned, run_config};
+use proto::{MAX_TARGETS, PROTOCOL_VERSION, STACK_BYTES, ServiceNames, Versioned, run_config};
 use tracing::{info, warn};
 
 use crate::config::DaemonConfig;
@@ -213,21 +213,21 @@ pub fn run(options: Options) -> Result<()> {
             }
             let focus = state.focus().map_or(-1, |f| f as i32);
             let slots = state.draw_batch(ask.batch_size as usize).to_vec();
+            let labels: Vec<u32> = slots
+                .iter()
+                .map(|&slot| state.storage().entry(slot as usize).label)
+                .collect();
             let mut response = request
                 .loan_uninit()
                 .map_err(|e| anyhow::anyhow!("cannot loan a SupCon response: {e:?}"))?;
             let out = response.payload_mut().as_mut_ptr();
-            let batch = slots.iter().map(|&slot| {
-                let slot = slot as usize;
-                (
-                    state.storage().entry(slot).label,
-                    state.storage().stack(slot),
-                )
-            });
             // SAFETY: `out` points to one `SamplingResponse` of loaned shared memory, which
-            // `fill` writes in full.
+            // `fill` writes in full, the stacks unpacked straight into it.
             let response = unsafe {
-                SamplingResponse::fill(out, (run_id, ask.request_id, focus), batch);
+                SamplingResponse::fill(out, (run_id, ask.request_id, focus), &labels, |i, room| {
+                    state.storage.unpack(slots[i] as usize, room)
+                })
+                .map_err(|why| anyhow::anyhow!("cannot serve a SupCon batch: {why}"))?;
                 response.assume_init()
             };
             response
@@ -496,10 +496,19 @@ fn report(state: &State, csv: &mut CsvFile, batches_per_second: f64) -> Result<(
         })
         .collect::<Vec<_>>()
         .join(", ");
+    let storage = state.storage();
+    let packed = match storage.packed_bytes() {
+        0 => String::new(),
+        bytes => format!(
+            " ({:.1} MB packed, {:.1}× smaller)",
+            bytes as f64 / 1e6,
+            (storage.len() * STACK_BYTES) as f64 / bytes as f64
+        ),
+    };
     info!(
-        "{} goal states{} · updates {} · focus {focus} · {batches_per_second:.1} batches/s · \
-         share/success {per_target}",
-        state.storage().len(),
+        "{} goal states{packed}{} · updates {} · focus {focus} · {batches_per_second:.1} \
+         batches/s · share/success {per_target}",
+        storage.len(),
         if state.warming_up() {
             " (warming up)"
         } else {

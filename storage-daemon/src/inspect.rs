@@ -32,6 +32,18 @@ pub fn load(run_dir: &Path) -> Result<State> {
     Ok(snapshot::read(run_dir, &config)?)
 }
 
+/// Stored goal states whose stack is the same as an earlier slot's. Equal stacks pack to equal
+/// bytes (zstd is deterministic at one level), so the packed bytes are compared.
+pub fn duplicates(state: &State) -> usize {
+    let mut seen = std::collections::HashSet::new();
+    state
+        .storage()
+        .packed_stacks()
+        .iter()
+        .filter(|p| !seen.insert(&p[..]))
+        .count()
+}
+
 /// The snapshot's content as JSON.
 pub fn to_json(state: &State) -> serde_json::Value {
     let config = state.config();
@@ -65,6 +77,9 @@ pub fn to_json(state: &State) -> serde_json::Value {
         "capacity": config.capacity,
         "goal_states": state.storage().len(),
         "inserted": state.storage().inserted(),
+        "duplicates": duplicates(state),
+        "compression_level": state.storage().level(),
+        "packed_mb": state.storage().packed_bytes() as f64 / 1e6,
         "warming_up": state.warming_up(),
         "learner_updates": state.learner_updates(),
         "focused_target": state.focus().map(|f| targets[f].class.name()),
@@ -104,6 +119,15 @@ pub fn render(run_dir: &Path, json: bool) -> Result<String> {
         state.learner_updates(),
         state.focus().map_or("none", |f| targets[f].class.name())
     )?;
+    let raw = (state.storage().len() * proto::STACK_BYTES) as f64 / 1e6;
+    let packed = state.storage().packed_bytes() as f64 / 1e6;
+    writeln!(
+        out,
+        "stacks {packed:.1} MB packed at zstd level {} ({raw:.1} MB raw), {} the same as an \
+         earlier one",
+        state.storage().level(),
+        duplicates(&state)
+    )?;
     writeln!(
         out,
         "{:<8} {:>6} {:>8} {:>7} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8}",
@@ -136,4 +160,29 @@ pub fn render(run_dir: &Path, json: bool) -> Result<String> {
         )?;
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use proto::{MapName, STACK_BYTES};
+
+    use super::*;
+    use crate::storage::Entry;
+
+    /// Stacks of bytes 1, 2, 1, 3, 2: the third and the fifth repeat an earlier one.
+    #[test]
+    fn a_stack_stored_twice_is_counted_once_as_a_duplicate() {
+        let mut state = State::new(DaemonConfig::new(MapName::Studio2N2H, "gdan").unwrap());
+        for (i, byte) in [1u8, 2, 1, 3, 2].into_iter().enumerate() {
+            let entry = Entry {
+                label: 0,
+                actor_id: 0,
+                episode_id: i as u64,
+                arrival_update: 0,
+            };
+            state.add_goal(entry, &[byte; STACK_BYTES]).unwrap();
+        }
+        assert_eq!(duplicates(&state), 2);
+        assert_eq!(to_json(&state)["duplicates"], 2);
+    }
 }

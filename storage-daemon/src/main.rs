@@ -85,6 +85,9 @@ struct RunArgs {
     /// Seconds between rows of storage.csv.
     #[arg(long, default_value_t = 10.0)]
     report_secs: f64,
+    /// The zstd level goal states are packed at, in memory and in the snapshot.
+    #[arg(long, default_value_t = proto::packed::DEFAULT_LEVEL, allow_negative_numbers = true)]
+    compression_level: i32,
     /// Seed of the sampler.
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -120,6 +123,7 @@ impl RunArgs {
         config.tau_a = self.tau_a;
         config.snapshot_secs = self.snapshot_secs;
         config.report_secs = self.report_secs;
+        config.compression_level = self.compression_level;
         config.seed = self.seed;
         config.validate()?;
         Ok(config)

@@ -1,5 +1,6 @@
 //! The daemon's state on disk: `storage.snapshot` in the run directory, in the format of
-//! `proto::snapshot`.
+//! `proto::snapshot`. The packed stacks go to disk as the storage holds them; a snapshot of
+//! format 1 (raw stacks) is packed as it is read.
 //!
 //! It is written to a temporary file in the same directory, fsynced, renamed over the old one
 //! and the directory fsynced, so a crash leaves either the old snapshot or the new one. A file
@@ -10,8 +11,11 @@ use std::io::{self, BufWriter, Read, Write};
 use std::path::Path;
 
 use proto::STACK_BYTES;
+use proto::packed::{Packer, Unpacker};
 use proto::run_files::SNAPSHOT_FILE;
-use proto::snapshot::{Checksum, Expected, FORMAT, MAGIC, Summing, corrupt, open, read_front};
+use proto::snapshot::{
+    Checksum, Expected, FORMAT, MAGIC, RAW_FORMAT, Summing, corrupt, open, read_front,
+};
 pub use proto::snapshot::{SnapshotError, exists, remove_stale_temporaries, temporary_in};
 
 use crate::config::DaemonConfig;
@@ -91,11 +95,18 @@ fn write_body<W: Write>(state: &State, out: &mut Summing<W>) -> io::Result<()> {
         out.u64(e.episode_id)?;
         out.u64(e.arrival_update)?;
     }
-    out.put(storage.occupied_stacks())
+    for packed in storage.packed_stacks() {
+        out.u32(packed.len() as u32)?;
+    }
+    for packed in storage.packed_stacks() {
+        out.put(packed)?;
+    }
+    Ok(())
 }
 
 /// Reads `dir/storage.snapshot` into a state for `config`; a file made with another map,
-/// capacity or window is refused.
+/// capacity or window is refused, and so is a packed stack that does not unpack (every one is
+/// tried, so a bad one is found now rather than when a batch is served).
 pub fn read(dir: &Path, config: &DaemonConfig) -> Result<State, SnapshotError> {
     let path = dir.join(SNAPSHOT_FILE);
     let (mut r, file_len) = open(&path)?;
@@ -127,10 +138,27 @@ pub fn read(dir: &Path, config: &DaemonConfig) -> Result<State, SnapshotError> {
             arrival_update: e.arrival_update,
         })
         .collect();
-    let inserted = front.inserted;
-    let mut storage = GoalStorage::restore(config.capacity, entries, inserted, totals);
-    r.fill(storage.occupied_stacks_mut(), "stacks")?;
-    debug_assert_eq!(storage.occupied_stacks().len(), held * STACK_BYTES);
+    let mut packer = Packer::new(config.compression_level).map_err(|why| corrupt(&path, why))?;
+    let mut packed = Vec::with_capacity(held);
+    let mut stack = vec![0u8; STACK_BYTES];
+    if front.format == RAW_FORMAT {
+        for _ in 0..held {
+            r.fill(&mut stack, "stacks")?;
+            packed.push(packer.pack(&stack));
+        }
+    } else {
+        for &len in &front.packed_lengths {
+            let mut bytes = vec![0u8; len as usize].into_boxed_slice();
+            r.fill(&mut bytes, "stacks")?;
+            packed.push(bytes);
+        }
+    }
+    let storage = GoalStorage::restore(
+        (config.capacity, packer),
+        (entries, packed),
+        front.inserted,
+        totals,
+    );
 
     let expected = r.sum.clone().finish();
     let mut stored = [0u8; 8];
@@ -156,6 +184,12 @@ pub fn read(dir: &Path, config: &DaemonConfig) -> Result<State, SnapshotError> {
         != 0
     {
         return Err(corrupt(&path, "bytes after the checksum".into()));
+    }
+    let mut unpacker = Unpacker::new();
+    for (slot, bytes) in storage.packed_stacks().iter().enumerate() {
+        unpacker
+            .unpack(bytes, &mut stack)
+            .map_err(|why| corrupt(&path, format!("slot {slot}: {why}")))?;
     }
 
     let mut state = State::new(config.clone());
@@ -224,7 +258,7 @@ mod tests {
         );
         let mut r = read(&dir, &config()).unwrap();
         assert_eq!(r.storage().entries(), s.storage().entries());
-        assert_eq!(r.storage().occupied_stacks(), s.storage().occupied_stacks());
+        assert_eq!(r.storage().packed_stacks(), s.storage().packed_stacks());
         assert_eq!(r.storage().totals(), s.storage().totals());
         assert_eq!(r.storage().inserted(), 11);
         assert_eq!(r.success_rates(), s.success_rates());
@@ -279,14 +313,20 @@ mod tests {
         check(&flipped, &config(), "checksum");
         let mut newer = good.clone();
         newer[8] = FORMAT as u8 + 1;
-        check(&newer, &config(), "format 2");
+        check(
+            &newer,
+            &config(),
+            "format 3, this daemon reads formats 1 and 2",
+        );
         let mut longer = good.clone();
         longer.push(0);
         check(&longer, &config(), "bytes after the checksum");
-        // The entry count sits before 8 entries of 24 bytes, 8 stacks and the checksum; a
-        // corrupt count far beyond the file is refused before anything is allocated for it.
+        // The entry count sits before 8 entries of 24 bytes, 8 packed lengths, the packed
+        // stacks and the checksum; a corrupt count far beyond the file is refused before
+        // anything is allocated for it.
+        let packed = busy_state().storage().packed_bytes() as usize;
         let mut huge = good.clone();
-        let at = good.len() - 8 - 8 * STACK_BYTES - 8 * 24 - 8;
+        let at = good.len() - 8 - packed - 8 * 4 - 8 * 24 - 8;
         assert_eq!(u64::from_le_bytes(good[at..at + 8].try_into().unwrap()), 8);
         huge[at..at + 8].copy_from_slice(&(1u64 << 40).to_le_bytes());
         let mut roomy = config();
@@ -297,6 +337,24 @@ mod tests {
             &roomy,
             "truncated (the file ends before its entries)",
         );
+        // A packed length beyond zstd's bound, and a stack whose bytes are not zstd's, with
+        // the checksum made right so that only the content is wrong.
+        let lengths = good.len() - 8 - packed - 8 * 4;
+        let resum = |bytes: &mut Vec<u8>| {
+            let n = bytes.len() - 8;
+            let mut sum = Checksum::new();
+            sum.update(&bytes[..n]);
+            let sum = sum.finish().to_le_bytes();
+            bytes[n..].copy_from_slice(&sum);
+        };
+        let mut long = good.clone();
+        long[lengths..lengths + 4].copy_from_slice(&100_000u32.to_le_bytes());
+        resum(&mut long);
+        check(&long, &config(), "slot 0's stack packed into 100000 bytes");
+        let mut garbled = good.clone();
+        garbled[lengths + 8 * 4] ^= 0xff;
+        resum(&mut garbled);
+        check(&garbled, &config(), "corrupt (slot 0: a packed stack of");
         let mut other = config();
         other.capacity = 16;
         check(&good, &other, "capacity 8, this run has 16");
@@ -338,6 +396,92 @@ mod tests {
             [vec![63, 42], vec![70, 49], vec![56, 35], vec![]]
         );
         assert_eq!(firsts(5)[0], [63, 42, 21]);
+        std::fs::remove_dir_all(dir).unwrap();
+    }
+
+    /// `tests/fixtures/snapshot-format-1` was written by the daemon before the storage was
+    /// packed (its bench: capacity 80, goal state `i` of label `i mod 4`, every byte of its
+    /// stack `i mod 251`). It loads, its stacks are the same once unpacked, the evaluator reads
+    /// its newest goal states, and what the daemon writes next is format 2, a fraction of it.
+    #[test]
+    fn a_snapshot_of_raw_stacks_still_loads_and_is_written_back_packed() {
+        let fixture = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../tests/fixtures/snapshot-format-1")
+            .join(SNAPSHOT_FILE);
+        let dir = scratch("format-1");
+        std::fs::copy(&fixture, dir.join(SNAPSHOT_FILE)).unwrap();
+        let raw = std::fs::metadata(&fixture).unwrap().len();
+        let mut c = DaemonConfig::new(MapName::Studio2N2H, "lsa").unwrap();
+        c.capacity = 80;
+        c.warmup = 80;
+        let newest = newest_goal_states(&dir, 2).unwrap();
+        let firsts: Vec<Vec<u8>> = newest
+            .stacks
+            .iter()
+            .map(|t| t.iter().map(|s| s[0]).collect())
+            .collect();
+        assert_eq!(
+            firsts,
+            [vec![76, 72], vec![77, 73], vec![78, 74], vec![79, 75]]
+        );
+
+        let mut state = read(&dir, &c).unwrap();
+        assert_eq!(state.storage().len(), 80);
+        assert_eq!(state.storage().inserted(), 80);
+        let mut stack = vec![0u8; STACK_BYTES];
+        for slot in 0..80 {
+            let e = *state.storage().entry(slot);
+            assert_eq!((e.label, e.episode_id), ((slot % 4) as u32, slot as u64));
+            state.storage.unpack(slot, &mut stack).unwrap();
+            assert!(
+                stack.iter().all(|&b| b as usize == slot % 251),
+                "slot {slot}"
+            );
+        }
+        let packed = write(&state, &dir).unwrap();
+        assert!(packed * 50 < raw, "{packed} bytes packed of {raw}");
+        let again = read(&dir, &c).unwrap();
+        assert_eq!(again.storage().entries(), state.storage().entries());
+        assert_eq!(
+            again.storage().packed_stacks(),
+            state.storage().packed_stacks()
+        );
+        assert_eq!(newest_goal_states(&dir, 2).unwrap(), newest);
+        std::fs::remove_dir_all(dir).unwrap();
+    }
+
+    /// Goal states of real play (random episodes on Studio-2N2H that reached their target)
+    /// are held in under a fifth of their raw bytes, in memory and in the snapshot, and come
+    /// back byte for byte. Before the storage was packed both were the raw bytes and more.
+    #[test]
+    fn goal_states_of_real_play_are_held_and_written_in_a_fifth_of_their_bytes() {
+        let goals = crate::played::random_goal_states(MapName::Studio2N2H, 200, 5);
+        let mut c = DaemonConfig::new(MapName::Studio2N2H, "gdan").unwrap();
+        c.capacity = 200;
+        c.warmup = 10;
+        let mut state = State::new(c.clone());
+        for (i, (label, stack)) in goals.iter().enumerate() {
+            let entry = Entry {
+                label: *label,
+                actor_id: 0,
+                episode_id: i as u64,
+                arrival_update: 0,
+            };
+            state.add_goal(entry, stack).unwrap();
+        }
+        let raw = (goals.len() * STACK_BYTES) as u64;
+        let held = state.storage().packed_bytes();
+        assert!(held * 5 < raw, "{held} bytes held for {raw} raw");
+        let dir = scratch("real-play");
+        let written = write(&state, &dir).unwrap();
+        assert!(written * 5 < raw, "{written} bytes written for {raw} raw");
+        let mut back = read(&dir, &c).unwrap();
+        let mut stack = vec![0u8; STACK_BYTES];
+        for (slot, (label, original)) in goals.iter().enumerate() {
+            assert_eq!(back.storage().entry(slot).label, *label);
+            back.storage.unpack(slot, &mut stack).unwrap();
+            assert!(&stack == original, "slot {slot} differs");
+        }
         std::fs::remove_dir_all(dir).unwrap();
     }
 

@@ -2,6 +2,7 @@
 //! success windows, the focused target and the counts behind every ratio it reports. This is
 //! also what a snapshot holds.
 
+use proto::packed::Packer;
 use rand_pcg::Pcg64Mcg;
 
 use crate::config::{DaemonConfig, Querying, Sampling};
@@ -62,7 +63,11 @@ impl State {
     pub fn new(config: DaemonConfig) -> State {
         let n = config.targets();
         State {
-            storage: GoalStorage::new(n, config.capacity),
+            storage: GoalStorage::new(
+                n,
+                config.capacity,
+                Packer::new(config.compression_level).expect("a validated compression level"),
+            ),
             windows: SuccessWindows::new(n, config.window),
             previous_rates: vec![0.0; n],
             focus: None,

@@ -1,13 +1,15 @@
-//! The goal storage: a fixed number of observation stacks in one arena, replaced oldest first.
+//! The goal storage: a fixed number of goal states, each held packed (`proto::packed`),
+//! replaced oldest first.
 //!
-//! Stack `i` of the arena lives at `i × STACK_BYTES`; the arena is requested zeroed in one
-//! allocation, so the kernel maps its pages only as entries are written (a storage that never
-//! fills never costs its full 2.8 GB). Slots are filled in arrival order and, once all are
-//! taken, the `n`-th arrival replaces slot `n mod capacity`: one global FIFO, as in the
-//! authors' GDAN code. Each label keeps the list of its slots, with each slot's position in that
-//! list, so an eviction is O(1) and drawing `k` stacks of a label is O(k).
+//! Slot `i` holds the packed stack of the goal state stored there, in a buffer of exactly its
+//! packed length (about a tenth of the 28,224 raw bytes), so a full storage of 100,000 holds
+//! about 0.3 GB rather than 2.8. Slots are filled in arrival order and, once all are taken,
+//! the `n`-th arrival replaces slot `n mod capacity`: one global FIFO, as in the authors' GDAN
+//! code. Each label keeps the list of its slots, with each slot's position in that list, so an
+//! eviction is O(1) and drawing `k` stacks of a label is O(k).
 
 use proto::STACK_BYTES;
+use proto::packed::{Packer, Unpacker};
 use rand_core::Rng;
 
 /// What is known of a stored goal state besides its stack.
@@ -35,7 +37,10 @@ pub struct Totals {
 /// The goal storage of one run.
 pub struct GoalStorage {
     capacity: usize,
-    stacks: Vec<u8>,
+    packed: Vec<Box<[u8]>>,
+    packed_bytes: u64,
+    packer: Packer,
+    unpacker: Unpacker,
     entries: Vec<Entry>,
     inserted: u64,
     by_label: Vec<Vec<u32>>,
@@ -44,8 +49,8 @@ pub struct GoalStorage {
 }
 
 impl GoalStorage {
-    /// An empty storage of `capacity` stacks for `targets` labels.
-    pub fn new(targets: usize, capacity: usize) -> GoalStorage {
+    /// An empty storage of `capacity` stacks for `targets` labels, packing with `packer`.
+    pub fn new(targets: usize, capacity: usize, packer: Packer) -> GoalStorage {
         assert!(capacity > 0, "a goal storage holds at least one stack");
         assert!(
             capacity <= u32::MAX as usize,
@@ -53,11 +58,14 @@ impl GoalStorage {
         );
         GoalStorage {
             capacity,
-            stacks: vec![0; capacity * STACK_BYTES],
-            entries: Vec::with_capacity(capacity),
+            packed: Vec::new(),
+            packed_bytes: 0,
+            packer,
+            unpacker: Unpacker::new(),
+            entries: Vec::new(),
             inserted: 0,
             by_label: vec![Vec::new(); targets],
-            position: Vec::with_capacity(capacity),
+            position: Vec::new(),
             totals: Totals {
                 collected: vec![0; targets],
                 sampled: vec![0; targets],
@@ -105,10 +113,26 @@ impl GoalStorage {
         &self.entries[slot]
     }
 
-    /// The stack in `slot`.
-    pub fn stack(&self, slot: usize) -> &[u8] {
-        assert!(slot < self.entries.len(), "slot {slot} is empty");
-        &self.stacks[slot * STACK_BYTES..(slot + 1) * STACK_BYTES]
+    /// The packed stack in `slot`.
+    pub fn packed(&self, slot: usize) -> &[u8] {
+        &self.packed[slot]
+    }
+
+    /// Unpacks the stack in `slot` into `out` (one stack's room).
+    pub fn unpack(&mut self, slot: usize, out: &mut [u8]) -> Result<(), String> {
+        self.unpacker
+            .unpack(&self.packed[slot], out)
+            .map_err(|why| format!("goal state in slot {slot}: {why}"))
+    }
+
+    /// Bytes of all packed stacks held (what the stacks cost in memory and in a snapshot).
+    pub fn packed_bytes(&self) -> u64 {
+        self.packed_bytes
+    }
+
+    /// The level new goal states are packed at.
+    pub fn level(&self) -> i32 {
+        self.packer.level()
     }
 
     /// Stores a goal state, replacing the oldest when full; returns its slot.
@@ -117,16 +141,20 @@ impl GoalStorage {
         let label = entry.label as usize;
         assert!(label < self.targets(), "label {label} out of range");
         let slot = (self.inserted % self.capacity as u64) as usize;
+        let packed = self.packer.pack(stack);
+        self.packed_bytes += packed.len() as u64;
         if slot < self.entries.len() {
             self.unlink(slot);
             self.entries[slot] = entry;
             self.position[slot] = self.by_label[label].len() as u32;
+            self.packed_bytes -= self.packed[slot].len() as u64;
+            self.packed[slot] = packed;
         } else {
             self.entries.push(entry);
             self.position.push(self.by_label[label].len() as u32);
+            self.packed.push(packed);
         }
         self.by_label[label].push(slot as u32);
-        self.stacks[slot * STACK_BYTES..(slot + 1) * STACK_BYTES].copy_from_slice(stack);
         self.inserted += 1;
         self.totals.collected[label] += 1;
         slot
@@ -179,36 +207,34 @@ impl GoalStorage {
     }
 
     /// Rebuilds a storage from a snapshot's parts (see `snapshot`): the entries of slots
-    /// `0..entries.len()` in slot order, the FIFO position and the totals. Their stacks are
-    /// then read into [`GoalStorage::occupied_stacks_mut`].
+    /// `0..entries.len()` in slot order with their packed stacks, the FIFO position and the
+    /// totals.
     pub fn restore(
-        capacity: usize,
-        entries: Vec<Entry>,
+        (capacity, packer): (usize, Packer),
+        (entries, packed): (Vec<Entry>, Vec<Box<[u8]>>),
         inserted: u64,
         totals: Totals,
     ) -> GoalStorage {
         let targets = totals.collected.len();
-        let mut storage = GoalStorage::new(targets, capacity);
+        let mut storage = GoalStorage::new(targets, capacity, packer);
         assert!(entries.len() <= capacity, "more entries than slots");
+        assert_eq!(entries.len(), packed.len(), "one packed stack per entry");
         for (slot, entry) in entries.iter().enumerate() {
             let label = entry.label as usize;
             storage.position.push(storage.by_label[label].len() as u32);
             storage.by_label[label].push(slot as u32);
         }
         storage.entries = entries;
+        storage.packed_bytes = packed.iter().map(|p| p.len() as u64).sum();
+        storage.packed = packed;
         storage.inserted = inserted;
         storage.totals = totals;
         storage
     }
 
-    /// The stacks of slots `0..len()`, back to back (what a snapshot writes).
-    pub fn occupied_stacks(&self) -> &[u8] {
-        &self.stacks[..self.entries.len() * STACK_BYTES]
-    }
-
-    /// The stacks of slots `0..len()`, to be filled by a restore.
-    pub fn occupied_stacks_mut(&mut self) -> &mut [u8] {
-        &mut self.stacks[..self.entries.len() * STACK_BYTES]
+    /// The packed stacks of slots `0..len()`, in slot order (what a snapshot writes).
+    pub fn packed_stacks(&self) -> &[Box<[u8]>] {
+        &self.packed
     }
 
     /// All entries in slot order.
@@ -238,6 +264,16 @@ mod tests {
         vec![byte; STACK_BYTES]
     }
 
+    fn storage(targets: usize, capacity: usize) -> GoalStorage {
+        GoalStorage::new(targets, capacity, Packer::new(3).unwrap())
+    }
+
+    fn unpacked(s: &mut GoalStorage, slot: usize) -> Vec<u8> {
+        let mut out = vec![0u8; STACK_BYTES];
+        s.unpack(slot, &mut out).unwrap();
+        out
+    }
+
     fn entry(label: u32, episode_id: u64) -> Entry {
         Entry {
             label,
@@ -252,7 +288,7 @@ mod tests {
     /// (label 1), slot 2 = ep 2 (label 0) → per label (1, 2); collected (2, 3).
     #[test]
     fn the_oldest_entry_is_replaced_first() {
-        let mut s = GoalStorage::new(2, 3);
+        let mut s = storage(2, 3);
         for (ep, label) in [0u32, 1, 0, 1, 1].into_iter().enumerate() {
             s.insert(entry(label, ep as u64), &stack_of(ep as u8));
         }
@@ -263,8 +299,15 @@ mod tests {
             (0..3).map(|i| s.entry(i).episode_id).collect::<Vec<_>>(),
             vec![3, 4, 2]
         );
-        assert_eq!(s.stack(0)[0], 3);
-        assert_eq!(s.stack(2)[STACK_BYTES - 1], 2);
+        assert_eq!(unpacked(&mut s, 0), stack_of(3));
+        assert_eq!(unpacked(&mut s, 2), stack_of(2));
+        // Five constant stacks went in and three are held: the count follows the evictions.
+        let held: u64 = (0..3).map(|i| s.packed(i).len() as u64).sum();
+        assert_eq!(s.packed_bytes(), held);
+        assert!(
+            held < 3 * 100,
+            "a constant stack packs to a few bytes ({held} for 3)"
+        );
     }
 
     /// After many random inserts, every label's list holds exactly the slots of that label and
@@ -272,7 +315,7 @@ mod tests {
     #[test]
     fn label_lists_stay_consistent_through_random_inserts() {
         let mut rng = Pcg64Mcg::new(7);
-        let mut s = GoalStorage::new(4, 50);
+        let mut s = storage(4, 50);
         let small = [0u8; STACK_BYTES];
         for ep in 0..1_000u64 {
             let label = below(&mut rng, 4) as u32;
@@ -297,7 +340,7 @@ mod tests {
     #[test]
     fn sampling_is_distinct_when_a_label_holds_enough_and_counts_k() {
         let mut rng = Pcg64Mcg::new(1);
-        let mut s = GoalStorage::new(3, 100);
+        let mut s = storage(3, 100);
         let small = [0u8; STACK_BYTES];
         for ep in 0..30u64 {
             s.insert(entry((ep % 3) as u32, ep), &small);
@@ -327,7 +370,7 @@ mod tests {
     #[test]
     fn sampling_without_replacement_is_uniform() {
         let mut rng = Pcg64Mcg::new(3);
-        let mut s = GoalStorage::new(1, 6);
+        let mut s = storage(1, 6);
         for ep in 0..6u64 {
             s.insert(entry(0, ep), &[0u8; STACK_BYTES]);
         }
@@ -347,15 +390,22 @@ mod tests {
 
     #[test]
     fn restore_rebuilds_the_label_lists() {
-        let mut s = GoalStorage::new(2, 4);
+        let mut s = storage(2, 4);
         for ep in 0..6u64 {
             s.insert(entry((ep % 2) as u32, ep), &stack_of(ep as u8));
         }
-        let mut r = GoalStorage::restore(4, s.entries().to_vec(), s.inserted(), s.totals().clone());
-        r.occupied_stacks_mut().copy_from_slice(s.occupied_stacks());
+        let mut r = GoalStorage::restore(
+            (4, Packer::new(3).unwrap()),
+            (s.entries().to_vec(), s.packed_stacks().to_vec()),
+            s.inserted(),
+            s.totals().clone(),
+        );
         assert_eq!(r.stored(), s.stored());
         assert_eq!(r.entries(), s.entries());
-        assert_eq!(r.occupied_stacks(), s.occupied_stacks());
+        assert_eq!(r.packed_bytes(), s.packed_bytes());
+        for slot in 0..4 {
+            assert_eq!(unpacked(&mut r, slot), unpacked(&mut s, slot));
+        }
         // The next insert replaces the same slot in both.
         assert_eq!(
             r.insert(entry(0, 6), &stack_of(6)),
