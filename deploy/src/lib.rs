@@ -72,8 +72,38 @@ const FIGURES_EVERY: Duration = Duration::from_secs(30);
 /// How often the TensorBoard event file takes the CSV files' new rows.
 const EVENTS_EVERY: Duration = Duration::from_secs(10);
 
-/// Restarts of the learner or the daemon after which the run is given up.
+/// Deaths in a row of the learner or the daemon, each soon after its start, after which the
+/// run is given up: a crash loop (a bad checkpoint, a full memory), not bad luck.
 const MAX_RESTARTS: u32 = 5;
+/// A process that lived this long before it died was running well: its count starts again, so
+/// a long run survives any number of isolated deaths (the chaos soak kills one every 30 s).
+const HEALTHY_AFTER: Duration = Duration::from_secs(60);
+
+/// The deaths in a row of one restarted process.
+struct Restarts {
+    in_a_row: u32,
+    started: Instant,
+}
+
+impl Restarts {
+    fn new(now: Instant) -> Restarts {
+        Restarts {
+            in_a_row: 0,
+            started: now,
+        }
+    }
+
+    /// Counts a death at `now` and the restart that follows it; returns the deaths in a row
+    /// (1 when the process had lived [`HEALTHY_AFTER`] or more).
+    fn died(&mut self, now: Instant) -> u32 {
+        if now.duration_since(self.started) >= HEALTHY_AFTER {
+            self.in_a_row = 0;
+        }
+        self.in_a_row += 1;
+        self.started = now;
+        self.in_a_row
+    }
+}
 
 pub(crate) fn say(line: &str) {
     output::line(&format!("[run] {line}"));
@@ -373,7 +403,8 @@ impl Run<'_> {
     /// Watches the processes until the run ends; restarts what died.
     fn supervise(&mut self, stop: &AtomicBool, events: &mut Option<EventLog>) -> Result<Ending> {
         let started = Instant::now();
-        let (mut learner_restarts, mut daemon_restarts) = (0, 0);
+        let mut learner_deaths = Restarts::new(started);
+        let mut daemon_deaths = Restarts::new(started);
         let config = self.config;
         let mut figures_drawn = Instant::now();
         let mut events_synced = Instant::now();
@@ -424,10 +455,12 @@ impl Run<'_> {
                     }
                     _ => {}
                 }
-                learner_restarts += 1;
-                if learner_restarts > MAX_RESTARTS {
+                let in_a_row = learner_deaths.died(Instant::now());
+                if in_a_row > MAX_RESTARTS {
                     say(&format!(
-                        "stopping: the learner died {learner_restarts} times (last exit {})",
+                        "stopping: the learner died {in_a_row} times in a row, each within {} s \
+                         of its start (last exit {})",
+                        HEALTHY_AFTER.as_secs(),
                         describe(status)
                     ));
                     return Ok(Ending::Failed);
@@ -447,10 +480,12 @@ impl Run<'_> {
                 self.learner = Run::start_learner(config, resume)?;
             }
             if let Some(status) = self.daemon.exited() {
-                daemon_restarts += 1;
-                if daemon_restarts > MAX_RESTARTS {
+                let in_a_row = daemon_deaths.died(Instant::now());
+                if in_a_row > MAX_RESTARTS {
                     say(&format!(
-                        "stopping: the storage daemon died {daemon_restarts} times (last exit {})",
+                        "stopping: the storage daemon died {in_a_row} times in a row, each \
+                         within {} s of its start (last exit {})",
+                        HEALTHY_AFTER.as_secs(),
                         describe(status)
                     ));
                     return Ok(Ending::Failed);
@@ -630,5 +665,29 @@ fn sync_events(events: &mut Option<EventLog>) {
         && let Err(e) = log.sync()
     {
         say(&format!("cannot write the TensorBoard events yet: {e}"));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Deaths 61 s apart (a process that ran well each time) never add up, however many; six
+    /// deaths 5 s apart are a crash loop, given up at the sixth, the first beyond the limit.
+    #[test]
+    fn only_deaths_in_a_row_soon_after_the_start_give_a_run_up() {
+        let t0 = Instant::now();
+        let mut isolated = Restarts::new(t0);
+        for i in 1..=20u64 {
+            assert_eq!(isolated.died(t0 + Duration::from_secs(61 * i)), 1);
+        }
+        let mut looping = Restarts::new(t0);
+        let counts: Vec<u32> = (1..=6u64)
+            .map(|i| looping.died(t0 + Duration::from_secs(5 * i)))
+            .collect();
+        assert_eq!(counts, [1, 2, 3, 4, 5, 6]);
+        assert!(counts[5] > MAX_RESTARTS && counts[4] <= MAX_RESTARTS);
+        // A run of quick deaths that ends in a healthy stretch starts again from one.
+        assert_eq!(looping.died(t0 + Duration::from_secs(30 + 61)), 1);
     }
 }
