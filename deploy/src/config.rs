@@ -66,7 +66,8 @@ pub struct Flags {
     /// targets, see docs/learning-check; 10 for the authors').
     #[arg(long)]
     pub max_grad_norm: Option<String>,
-    /// AMSGrad's epsilon (default 1e-8, PyTorch's; the authors' code uses 1e-3).
+    /// AMSGrad's epsilon (default 1e-3, the authors' code's, which learned faster than PyTorch's
+    /// 1e-8 on two seeds, see docs/learning-check; a resumed run keeps its own).
     #[arg(long)]
     pub adam_eps: Option<String>,
     /// Learner updates between checkpoints (default 5000).
@@ -798,7 +799,7 @@ mod tests {
                 plain.max_grad_norm.as_str(),
                 plain.adam_eps
             ),
-            (Gradients::Plain, "off", 1e-8)
+            (Gradients::Plain, "off", 1e-3)
         );
     }
 
@@ -868,7 +869,7 @@ mod tests {
                 &["--gradients", "authors"],
                 "--gradients authors contradicts",
             ),
-            (&["--adam-eps", "1e-3"], "--adam-eps 0.001 contradicts"),
+            (&["--adam-eps", "1e-8"], "--adam-eps 0.00000001 contradicts"),
         ] {
             let e = resume(args).unwrap_err();
             assert!(e.contains(expect), "{args:?}: {e}");
@@ -904,7 +905,7 @@ mod tests {
             learner,
             "run --run-dir d --prefix p --run-id 00000000000000ab --map studio-2n2h --method lsa \
              --updates 400000 --checkpoint-every 5000 --seed 3 --gradients plain \
-             --max-grad-norm off --adam-eps 0.00000001 --device cpu --gradient-workers 2 --resume"
+             --max-grad-norm off --adam-eps 0.001 --device cpu --gradient-workers 2 --resume"
         );
         assert_eq!(
             c.actor_args(1).join(" "),

@@ -101,9 +101,9 @@ struct RunArgs {
     /// the authors'.
     #[arg(long)]
     max_grad_norm: Option<String>,
-    /// AMSGrad's epsilon (PyTorch's 1e-8, SPEC §4; the authors' code uses 1e-3). A resumed
-    /// run keeps its checkpoint's.
-    #[arg(long, default_value = "1e-8", value_parser = proto::gradients::parse_adam_eps)]
+    /// AMSGrad's epsilon (the authors' code's 1e-3; PyTorch's and SPEC §4's is 1e-8). A
+    /// resumed run keeps its checkpoint's.
+    #[arg(long, default_value = "1e-3", value_parser = proto::gradients::parse_adam_eps)]
     adam_eps: f64,
     /// Stacks per SupCon batch.
     #[arg(long, default_value_t = 80, value_parser = clap::value_parser!(u64).range(2..=128))]

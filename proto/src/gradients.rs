@@ -53,8 +53,12 @@ impl fmt::Display for Gradients {
     }
 }
 
-/// PyTorch's Adam epsilon, which SPEC §4 keeps (the authors' code uses 1e-3).
-pub const DEFAULT_ADAM_EPS: f64 = 1e-8;
+/// The authors' Adam epsilon (`shared_optim.py` of their GDAN code), the default since the
+/// learning check of `docs/learning-check/README.md` section 6: GDAN on `studio`, two seeds,
+/// learned faster with it than with PyTorch's.
+pub const DEFAULT_ADAM_EPS: f64 = 1e-3;
+/// PyTorch's, which SPEC §4 keeps: what every run recorded before `--adam-eps` trained with.
+pub const PYTORCH_ADAM_EPS: f64 = 1e-8;
 
 /// `--max-grad-norm`: `off` (no clip), or a positive finite number.
 pub fn parse_max_grad_norm(text: &str) -> Result<Option<f64>, String> {

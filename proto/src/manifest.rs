@@ -33,7 +33,7 @@ fn plain() -> String {
 }
 
 fn pytorch_eps() -> f64 {
-    crate::gradients::DEFAULT_ADAM_EPS
+    crate::gradients::PYTORCH_ADAM_EPS
 }
 
 fn cpu() -> String {
