@@ -419,6 +419,10 @@ fn bad_configuration_is_one_line_and_starts_nothing() {
         (&["--map", "nowhere"][..], "unknown map `nowhere`"),
         (&["--sampling", "best"][..], "unknown sampling rule `best`"),
         (&["--capacity", "ten"][..], "invalid value 'ten'"),
+        (
+            &["--compression-level", "40"][..],
+            "compression level 40 is outside zstd's",
+        ),
     ] {
         let args: Vec<&str> = base.iter().chain(extra).copied().collect();
         let out = run("storage-daemon", &args);
@@ -459,4 +463,34 @@ fn a_foreign_snapshot_stops_the_daemon_and_is_left_alone() {
         foreign
     );
     proto::services::remove_stale_files(&prefix).unwrap();
+}
+
+/// `storage-daemon bench` as a user runs it, small: two daemons (one restored from the first's
+/// snapshot) hold 200 goal states of random play packed; what they hold and write is under a
+/// fifth of the raw stacks, and every batch came back whole.
+#[test]
+fn the_daemon_bench_stores_real_goal_states_packed() {
+    let args = "bench --capacity 200 --distinct 50 --requests 20 --busy-secs 1 --levels 1,3 --json";
+    let out = run("storage-daemon", &args.split(' ').collect::<Vec<_>>());
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let j: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let raw = j["stacks_mb"].as_f64().unwrap();
+    assert!((raw - 200.0 * STACK_BYTES as f64 / 1e6).abs() < 1e-9, "{j}");
+    for key in ["stacks_packed_mb", "snapshot_mb"] {
+        let mb = j[key].as_f64().unwrap();
+        assert!(mb > 0.0 && mb * 5.0 < raw, "{key} {mb} of {raw}: {j}");
+    }
+    let levels: Vec<i64> = j["codec"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|row| row["level"].as_i64().unwrap())
+        .collect();
+    assert_eq!(levels, [1, 3]);
+    assert!(j["round_trip_ms"]["p50"].as_f64().unwrap() > 0.0, "{j}");
 }
