@@ -320,10 +320,10 @@ pub fn run(options: Options) -> Result<()> {
 }
 
 /// Writes periodic snapshots from a forked child, so the daemon keeps serving while a full
-/// storage (2.8 GB) goes to disk: the child sees the state as it was at the fork (the kernel
-/// copies a page only when the daemon changes it), writes it and exits. Forking is only sound
-/// while the process has one thread, which the daemon checks each time; with more it writes
-/// in place instead.
+/// storage (0.3 GB packed) goes to disk: the child sees the state as it was at the fork (the
+/// kernel copies a page only when the daemon changes it), writes it and exits. Forking is only
+/// sound while the process has one thread, which the daemon checks each time; with more it
+/// writes in place instead.
 #[derive(Default)]
 struct SnapshotWriter {
     running: Option<(i32, Instant)>,
