@@ -10,7 +10,8 @@
 #   - learner updates lost per learner kill (its updates at the kill, less the checkpoint it
 #     resumed from) and goal states lost per daemon kill (held at its last report before the
 #     kill, less what it restored), against the checkpoint and snapshot intervals;
-#   - goal states stored twice (the same stack in two slots of the final snapshot);
+#   - goal states stored twice (an actor's episode twice in the final snapshot), and how many
+#     stacks repeat another's (different episodes can end on the same frames);
 #   - the run's resident memory and its shared-memory files early and at the end;
 #   - no process and no shared-memory file left behind once both hosts have stopped.
 #
@@ -229,7 +230,8 @@ try:
     snap = json.loads(snap)
     dup = snap["duplicates"]
     check("no goal state stored twice", dup == 0,
-          f"{dup} of {snap['goal_states']} stacks repeat another in the final snapshot")
+          f"{dup} of {snap['goal_states']} are an actor's episode again; "
+          f"{snap['identical_stacks']} have another's stack (episodes that ended alike)")
 except (json.JSONDecodeError, KeyError):
     check("no goal state stored twice", False, f"storage-daemon inspect: {snap.strip()[:200]}")
 check("nothing left behind", left_procs == "0" and left_shm.split()[0] == "0",

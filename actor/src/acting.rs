@@ -57,8 +57,12 @@ pub struct ActOptions {
     pub actor_id: u32,
     /// Episodes played side by side.
     pub envs: usize,
-    /// Seed; env `k` of actor `a` plays from stream (seed, a·1000 + k).
+    /// Seed; env `k` of actor `a` in its life `l` plays from stream (seed, a·1000 + k + l·2³²).
     pub seed: u64,
+    /// Which start of this actor in the run this is (0: the first of a fresh run): each life
+    /// draws its layouts and actions from streams of its own and numbers its episodes from
+    /// `l·2³²`, so a restarted actor neither replays nor renumbers the episodes it played.
+    pub life: u64,
     /// The run's id: the weights and querying distributions of another run are refused, and
     /// every message sent carries it.
     pub run_id: u64,
@@ -270,10 +274,11 @@ pub fn run(options: ActOptions) -> Result<()> {
     let n_policy = policy.n_params();
     let n_values = n_policy + ngu.as_ref().map_or(0, |n| n.nets.n_values());
     let mut weights_version = 0u64;
-    let mut rng = seeded_rng(options.seed, 1_000_000 + u64::from(options.actor_id));
+    let life = options.life << 32;
+    let mut rng = seeded_rng(options.seed, 1_000_000 + u64::from(options.actor_id) + life);
     let mut slots: Vec<Slot> = (0..options.envs)
         .map(|k| {
-            let stream = u64::from(options.actor_id) * 1_000 + k as u64;
+            let stream = u64::from(options.actor_id) * 1_000 + k as u64 + life;
             let mut env = Env::new(options.map, options.seed);
             env.reseed(options.seed, stream);
             Slot {
@@ -289,7 +294,7 @@ pub fn run(options: ActOptions) -> Result<()> {
                 stacks: vec![0; MAX_EPISODE_STEPS * STACK_BYTES],
                 h: vec![0.0; config.lstm],
                 c: vec![0.0; config.lstm],
-                episode_id: k as u64,
+                episode_id: k as u64 + life,
                 active: false,
             }
         })

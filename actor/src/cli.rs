@@ -165,6 +165,11 @@ pub struct ActArgs {
     /// (the other methods act alike).
     #[arg(long, default_value = "lsa", value_parser = parse_method)]
     pub method: String,
+    /// Which start of this actor in the run this is, from its supervisor (0: the first of a
+    /// fresh run): a restarted actor plays new episodes, with ids of their own, rather than
+    /// replaying those of its earlier lives.
+    #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u64).range(0..1 << 31))]
+    pub life: u64,
 }
 
 fn parse_method(name: &str) -> Result<String, String> {
@@ -375,6 +380,7 @@ pub fn run(cli: Cli) -> Result<()> {
                 actor_id: args.actor_id,
                 envs: args.envs as usize,
                 seed: args.seed,
+                life: args.life,
                 run_id: args.run_id,
                 ngu: proto::methods::uses_ngu(&args.method),
             })?

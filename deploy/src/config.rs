@@ -145,6 +145,9 @@ pub struct Flags {
     pub password_file: Option<String>,
 }
 
+/// Starts an actor may have in one part of a run before its lives run into the next part's.
+const LIVES_PER_PART: u64 = 100_000;
+
 /// Every effective setting of a run, checked.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RunConfig {
@@ -186,6 +189,9 @@ pub struct RunConfig {
     pub run_dir: PathBuf,
     /// Whether this continues a run.
     pub resume: bool,
+    /// The parts of the run before this one (0 for a fresh run): the actors' lives of this
+    /// part are numbered after theirs.
+    pub parts_before: u64,
     /// The iceoryx2 prefix of this part.
     pub prefix: String,
     /// Episodes per evaluation.
@@ -519,6 +525,7 @@ impl RunConfig {
             seed,
             run_dir,
             resume: flags.resume,
+            parts_before: r.map_or(0, |m| m.parts.len() as u64),
             prefix,
             eval_episodes,
             dashboard: (!flags.no_dashboard).then_some(flags.dashboard_port),
@@ -593,8 +600,12 @@ impl RunConfig {
     }
 
     /// Actor `i`'s arguments.
-    pub fn actor_args(&self, i: u32) -> Vec<String> {
-        [
+    /// Actor `i`'s arguments for its `start`-th start in this part (0 the first): its life is
+    /// `start` after the lives of the parts before (`LIVES_PER_PART` each), and a life other
+    /// than 0 is passed as `--life`.
+    pub fn actor_args(&self, i: u32, start: u64) -> Vec<String> {
+        let life = self.parts_before * LIVES_PER_PART + start;
+        let mut a: Vec<String> = [
             "run",
             "--prefix",
             &self.prefix,
@@ -612,7 +623,11 @@ impl RunConfig {
             &self.method,
         ]
         .map(str::to_string)
-        .to_vec()
+        .to_vec();
+        if life > 0 {
+            a.extend(["--life".to_string(), life.to_string()]);
+        }
+        a
     }
 
     /// The learner host's bridge's arguments, when the run listens for actor hosts.
@@ -908,9 +923,29 @@ mod tests {
              --max-grad-norm off --adam-eps 0.001 --device cpu --gradient-workers 2 --resume"
         );
         assert_eq!(
-            c.actor_args(1).join(" "),
+            c.actor_args(1, 0).join(" "),
             "run --prefix p --run-id 00000000000000ab --map studio-2n2h --actor-id 1 --envs 1 \
              --seed 3 --method lsa"
+        );
+        // A restart is the actor's next life; a resumed run's lives follow its parts'.
+        assert!(
+            c.actor_args(1, 3)
+                .join(" ")
+                .ends_with("--method lsa --life 3")
+        );
+        let mut resumed = c.clone();
+        resumed.parts_before = 2;
+        assert!(
+            resumed
+                .actor_args(1, 0)
+                .join(" ")
+                .ends_with("--life 200000")
+        );
+        assert!(
+            resumed
+                .actor_args(1, 3)
+                .join(" ")
+                .ends_with("--life 200003")
         );
         assert_eq!(
             c.eval_args(true).join(" "),

@@ -334,6 +334,8 @@ struct Run<'a> {
     evaluator: Child,
     /// With `--listen`: the bridge to actor hosts.
     bridge: Option<Child>,
+    /// Each actor's restarts in this part, which number its lives.
+    actor_starts: Vec<u64>,
 }
 
 impl Run<'_> {
@@ -355,11 +357,12 @@ impl Run<'_> {
         )?)
     }
 
-    fn start_actor(config: &RunConfig, i: u32) -> Result<Child> {
+    /// Actor `i`'s `start`-th start in this part of the run (0 the first).
+    fn start_actor(config: &RunConfig, i: u32, start: u64) -> Result<Child> {
         Ok(Child::start(
             &format!("actor {i}"),
             &config.bin_dir.join("actor"),
-            &config.actor_args(i),
+            &config.actor_args(i, start),
             &[("RAYON_NUM_THREADS", "1".to_string())],
         )?)
     }
@@ -394,8 +397,9 @@ impl Run<'_> {
             daemon: Run::start_daemon(config)?,
             learner: Run::start_learner(config, config.resume)?,
             actors: (0..config.actors)
-                .map(|i| Run::start_actor(config, i))
+                .map(|i| Run::start_actor(config, i, 0))
                 .collect::<Result<_>>()?,
+            actor_starts: vec![0; config.actors as usize],
             evaluator: Run::start_evaluator(config)?,
         })
     }
@@ -517,7 +521,8 @@ impl Run<'_> {
                         actor.tag(),
                         describe(status)
                     ));
-                    *actor = Run::start_actor(config, i as u32)?;
+                    self.actor_starts[i] += 1;
+                    *actor = Run::start_actor(config, i as u32, self.actor_starts[i])?;
                 }
             }
         }

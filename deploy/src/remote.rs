@@ -151,8 +151,10 @@ impl ActorHost {
         a
     }
 
-    fn actor_args(&self, announce: &Announce, i: u32) -> Vec<String> {
-        [
+    /// Actor `i`'s arguments for its `start`-th start on this host (0 the first), passed on as
+    /// its `--life` so that a restarted actor plays new episodes.
+    fn actor_args(&self, announce: &Announce, i: u32, start: u64) -> Vec<String> {
+        let mut a: Vec<String> = [
             "run",
             "--prefix",
             &self.prefix,
@@ -170,7 +172,11 @@ impl ActorHost {
             &announce.method,
         ]
         .map(str::to_string)
-        .to_vec()
+        .to_vec();
+        if start > 0 {
+            a.extend(["--life".to_string(), start.to_string()]);
+        }
+        a
     }
 }
 
@@ -197,18 +203,19 @@ pub fn run(host: &ActorHost, announce: &Announce, stop: &AtomicBool) -> Result<E
             &[],
         )
     };
-    let start_actor = |i: u32| {
+    let start_actor = |i: u32, start: u64| {
         Child::start(
             &format!("actor {}", announce.first_actor_id + i),
             &host.bin_dir.join("actor"),
-            &host.actor_args(announce, i),
+            &host.actor_args(announce, i, start),
             &[("RAYON_NUM_THREADS", "1".to_string())],
         )
     };
     let mut bridge = start_bridge()?;
     let mut actors: Vec<Child> = (0..host.actors)
-        .map(start_actor)
+        .map(|i| start_actor(i, 0))
         .collect::<std::io::Result<_>>()?;
+    let mut starts = vec![0; actors.len()];
     while !stop.load(Ordering::Relaxed) {
         std::thread::sleep(Duration::from_millis(200));
         if let Some(status) = bridge.exited() {
@@ -225,7 +232,8 @@ pub fn run(host: &ActorHost, announce: &Announce, stop: &AtomicBool) -> Result<E
                     actor.tag(),
                     describe(status)
                 ));
-                *actor = start_actor(i as u32)?;
+                starts[i] += 1;
+                *actor = start_actor(i as u32, starts[i])?;
             }
         }
     }

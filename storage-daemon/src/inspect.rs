@@ -32,9 +32,22 @@ pub fn load(run_dir: &Path) -> Result<State> {
     Ok(snapshot::read(run_dir, &config)?)
 }
 
-/// Stored goal states whose stack is the same as an earlier slot's. Equal stacks pack to equal
-/// bytes (zstd is deterministic at one level), so the packed bytes are compared.
+/// Stored goal states that are an earlier slot's again: the same actor's same episode, sent
+/// twice or replayed.
 pub fn duplicates(state: &State) -> usize {
+    let mut seen = std::collections::HashSet::new();
+    state
+        .storage()
+        .entries()
+        .iter()
+        .filter(|e| !seen.insert((e.actor_id, e.episode_id)))
+        .count()
+}
+
+/// Stored goal states whose stack is the same as an earlier slot's, whatever episode it came
+/// from (two episodes can end on the same frames in a small room). Equal stacks pack to equal
+/// bytes (zstd is deterministic at one level), so the packed bytes are compared.
+pub fn identical_stacks(state: &State) -> usize {
     let mut seen = std::collections::HashSet::new();
     state
         .storage()
@@ -78,6 +91,7 @@ pub fn to_json(state: &State) -> serde_json::Value {
         "goal_states": state.storage().len(),
         "inserted": state.storage().inserted(),
         "duplicates": duplicates(state),
+        "identical_stacks": identical_stacks(state),
         "compression_level": state.storage().level(),
         "packed_mb": state.storage().packed_bytes() as f64 / 1e6,
         "warming_up": state.warming_up(),
@@ -123,10 +137,11 @@ pub fn render(run_dir: &Path, json: bool) -> Result<String> {
     let packed = state.storage().packed_bytes() as f64 / 1e6;
     writeln!(
         out,
-        "stacks {packed:.1} MB packed at zstd level {} ({raw:.1} MB raw), {} the same as an \
-         earlier one",
+        "stacks {packed:.1} MB packed at zstd level {} ({raw:.1} MB raw); {} stored twice (an \
+         actor's episode again), {} the same stack as another",
         state.storage().level(),
-        duplicates(&state)
+        duplicates(&state),
+        identical_stacks(&state)
     )?;
     writeln!(
         out,
@@ -169,20 +184,28 @@ mod tests {
     use super::*;
     use crate::storage::Entry;
 
-    /// Stacks of bytes 1, 2, 1, 3, 2: the third and the fifth repeat an earlier one.
+    /// Five goal states (actor, episode, stack byte): (0, 0, 1), (0, 1, 2), (1, 0, 1),
+    /// (0, 1, 3), (1, 0, 2). The fourth and fifth are earlier episodes again; the third and
+    /// the fifth repeat an earlier stack.
     #[test]
-    fn a_stack_stored_twice_is_counted_once_as_a_duplicate() {
+    fn episodes_stored_twice_and_repeated_stacks_are_counted_apart() {
         let mut state = State::new(DaemonConfig::new(MapName::Studio2N2H, "gdan").unwrap());
-        for (i, byte) in [1u8, 2, 1, 3, 2].into_iter().enumerate() {
+        for (actor_id, episode_id, byte) in
+            [(0, 0, 1u8), (0, 1, 2), (1, 0, 1), (0, 1, 3), (1, 0, 2)]
+        {
             let entry = Entry {
                 label: 0,
-                actor_id: 0,
-                episode_id: i as u64,
+                actor_id,
+                episode_id,
                 arrival_update: 0,
             };
             state.add_goal(entry, &[byte; STACK_BYTES]).unwrap();
         }
-        assert_eq!(duplicates(&state), 2);
-        assert_eq!(to_json(&state)["duplicates"], 2);
+        assert_eq!((duplicates(&state), identical_stacks(&state)), (2, 2));
+        let j = to_json(&state);
+        assert_eq!(
+            (&j["duplicates"], &j["identical_stacks"]),
+            (&2.into(), &2.into())
+        );
     }
 }

@@ -368,7 +368,10 @@ fn total_collected(j: &serde_json::Value) -> u64 {
         .unwrap_or(0)
 }
 
-/// kill -9 of an actor: run.sh restarts it (and says so), and the run ends at its budget.
+/// kill -9 of an actor: run.sh restarts it (and says so) as its next life, and the run ends at
+/// its budget. The restarted actor plays new episodes: before lives, it replayed its first
+/// life's (the same layouts, draws and episode ids), and the storage held those goal states
+/// twice.
 #[test]
 fn a_killed_actor_is_restarted_and_the_run_goes_on() {
     let mut run = Background::start("kill-actor", "250", &[]);
@@ -378,10 +381,17 @@ fn a_killed_actor_is_restarted_and_the_run_goes_on() {
     let actor = wait_for("an actor", LONG, || pid_of("actor", &run.prefix));
     kill_9(actor);
     run.wait_for_log("exited with signal 9; restarting it");
+    let restarted = wait_for("the restarted actor", LONG, || {
+        pid_of("actor", &run.prefix).filter(|&p| p != actor)
+    });
+    let words = cmdline(restarted);
+    assert!(words.windows(2).any(|w| w == ["--life", "1"]), "{words:?}");
     // What the daemon had counted after the kill is still counted at the end.
     let before = total_collected(&run.inspect());
     run.finishes(250);
-    assert!(total_collected(&run.inspect()) >= before);
+    let after = run.inspect();
+    assert!(total_collected(&after) >= before);
+    assert_eq!(after["duplicates"], 0, "{after}");
 }
 
 /// kill -9 of the daemon: restarted from its snapshot, with at least the snapshot's counts.
