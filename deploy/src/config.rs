@@ -148,6 +148,15 @@ pub struct Flags {
 /// Starts an actor may have in one part of a run before its lives run into the next part's.
 const LIVES_PER_PART: u64 = 100_000;
 
+/// `actor run`'s arguments `args` for the actor's life `life`, on either host: a life other
+/// than 0 is passed as `--life`, so a fresh run's first lives keep their command lines.
+pub(crate) fn with_life(mut args: Vec<String>, life: u64) -> Vec<String> {
+    if life > 0 {
+        args.extend(["--life".to_string(), life.to_string()]);
+    }
+    args
+}
+
 /// Every effective setting of a run, checked.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RunConfig {
@@ -599,13 +608,10 @@ impl RunConfig {
         ]
     }
 
-    /// Actor `i`'s arguments.
     /// Actor `i`'s arguments for its `start`-th start in this part (0 the first): its life is
-    /// `start` after the lives of the parts before (`LIVES_PER_PART` each), and a life other
-    /// than 0 is passed as `--life`.
+    /// `start` after the lives of the parts before (`LIVES_PER_PART` each).
     pub fn actor_args(&self, i: u32, start: u64) -> Vec<String> {
-        let life = self.parts_before * LIVES_PER_PART + start;
-        let mut a: Vec<String> = [
+        let args = [
             "run",
             "--prefix",
             &self.prefix,
@@ -624,10 +630,7 @@ impl RunConfig {
         ]
         .map(str::to_string)
         .to_vec();
-        if life > 0 {
-            a.extend(["--life".to_string(), life.to_string()]);
-        }
-        a
+        with_life(args, self.parts_before * LIVES_PER_PART + start)
     }
 
     /// The learner host's bridge's arguments, when the run listens for actor hosts.

@@ -154,7 +154,7 @@ impl ActorHost {
     /// Actor `i`'s arguments for its `start`-th start on this host (0 the first), passed on as
     /// its `--life` so that a restarted actor plays new episodes.
     fn actor_args(&self, announce: &Announce, i: u32, start: u64) -> Vec<String> {
-        let mut a: Vec<String> = [
+        let args = [
             "run",
             "--prefix",
             &self.prefix,
@@ -173,10 +173,7 @@ impl ActorHost {
         ]
         .map(str::to_string)
         .to_vec();
-        if start > 0 {
-            a.extend(["--life".to_string(), start.to_string()]);
-        }
-        a
+        crate::config::with_life(args, start)
     }
 }
 

@@ -22,9 +22,18 @@ pub fn max_packed_bytes() -> usize {
     zstd::zstd_safe::compress_bound(STACK_BYTES)
 }
 
-/// The levels zstd accepts.
-pub fn levels() -> std::ops::RangeInclusive<i32> {
-    zstd::compression_level_range()
+/// A level zstd accepts, or one line naming it and the range.
+pub fn check_level(level: i32) -> Result<(), String> {
+    let range = zstd::compression_level_range();
+    if range.contains(&level) {
+        Ok(())
+    } else {
+        Err(format!(
+            "compression level {level} is outside zstd's {}..={}",
+            range.start(),
+            range.end()
+        ))
+    }
 }
 
 /// Packs stacks at one level, reusing its zstd context.
@@ -36,14 +45,7 @@ pub struct Packer {
 impl Packer {
     /// A packer at `level`; a level zstd does not accept is one line naming it and the range.
     pub fn new(level: i32) -> Result<Packer, String> {
-        let range = levels();
-        if !range.contains(&level) {
-            return Err(format!(
-                "compression level {level} is outside zstd's {}..={}",
-                range.start(),
-                range.end()
-            ));
-        }
+        check_level(level)?;
         let compressor = zstd::bulk::Compressor::new(level)
             .map_err(|e| format!("cannot make a zstd compressor at level {level}: {e}"))?;
         Ok(Packer { level, compressor })

@@ -535,22 +535,20 @@ pub fn newest_goal_states(
         source,
     };
     let held = front.entries.len() as u64;
-    // Where each slot's stack starts, from the stacks' first byte, and how long it is there.
-    let (starts, lengths): (Vec<u64>, Vec<u64>) = if front.format == RAW_FORMAT {
-        (0..held)
-            .map(|slot| (slot * STACK_BYTES as u64, STACK_BYTES as u64))
-            .unzip()
+    // How long each slot's stack is in the file, and where it starts from the stacks' first
+    // byte.
+    let lengths: Vec<u64> = if front.format == RAW_FORMAT {
+        vec![STACK_BYTES as u64; held as usize]
     } else {
-        let mut at = 0;
-        front
-            .packed_lengths
-            .iter()
-            .map(|&len| {
-                at += u64::from(len);
-                (at - u64::from(len), u64::from(len))
-            })
-            .unzip()
+        front.packed_lengths.iter().map(|&l| u64::from(l)).collect()
     };
+    let starts: Vec<u64> = lengths
+        .iter()
+        .scan(0, |at, &len| {
+            *at += len;
+            Some(*at - len)
+        })
+        .collect();
     let mut unpacker = crate::packed::Unpacker::new();
     let mut stacks = vec![Vec::new(); front.targets];
     // Slot `inserted mod capacity` is written next, so the newest is the one before it; `age`

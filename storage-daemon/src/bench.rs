@@ -85,9 +85,8 @@ pub fn run(args: BenchArgs) -> Result<()> {
              one distinct goal state"
         );
     }
-    Packer::new(args.compression_level).map_err(anyhow::Error::msg)?;
-    for &level in &args.levels {
-        Packer::new(level).map_err(anyhow::Error::msg)?;
+    for &level in args.levels.iter().chain([&args.compression_level]) {
+        proto::packed::check_level(level).map_err(anyhow::Error::msg)?;
     }
     let prefix = format!("bench-{}", std::process::id());
     let dir = std::env::temp_dir().join(format!("lsa-daemon-bench-{}", std::process::id()));

@@ -222,7 +222,7 @@ impl DaemonConfig {
         if !(self.tau_a > 0.0 && self.tau_a.is_finite()) {
             return Err(format!("τa (tau-a) must be positive (got {})", self.tau_a));
         }
-        proto::packed::Packer::new(self.compression_level)?;
+        proto::packed::check_level(self.compression_level)?;
         for (name, v) in [
             ("snapshot interval", self.snapshot_secs),
             ("report interval", self.report_secs),

@@ -105,8 +105,9 @@ fn write_body<W: Write>(state: &State, out: &mut Summing<W>) -> io::Result<()> {
 }
 
 /// Reads `dir/storage.snapshot` into a state for `config`; a file made with another map,
-/// capacity or window is refused, and so is a packed stack that does not unpack (every one is
-/// tried, so a bad one is found now rather than when a batch is served).
+/// capacity or window is refused, and so is a packed stack that does not unpack (every stack of
+/// format 2 is tried, so a bad one is found now rather than when a batch is served; those of
+/// format 1 are packed here).
 pub fn read(dir: &Path, config: &DaemonConfig) -> Result<State, SnapshotError> {
     let path = dir.join(SNAPSHOT_FILE);
     let (mut r, file_len) = open(&path)?;
@@ -138,7 +139,7 @@ pub fn read(dir: &Path, config: &DaemonConfig) -> Result<State, SnapshotError> {
             arrival_update: e.arrival_update,
         })
         .collect();
-    let mut packer = Packer::new(config.compression_level).map_err(|why| corrupt(&path, why))?;
+    let mut packer = Packer::new(config.compression_level).expect("a validated compression level");
     let mut packed = Vec::with_capacity(held);
     let mut stack = vec![0u8; STACK_BYTES];
     if front.format == RAW_FORMAT {
@@ -185,11 +186,13 @@ pub fn read(dir: &Path, config: &DaemonConfig) -> Result<State, SnapshotError> {
     {
         return Err(corrupt(&path, "bytes after the checksum".into()));
     }
-    let mut unpacker = Unpacker::new();
-    for (slot, bytes) in storage.packed_stacks().iter().enumerate() {
-        unpacker
-            .unpack(bytes, &mut stack)
-            .map_err(|why| corrupt(&path, format!("slot {slot}: {why}")))?;
+    if front.format != RAW_FORMAT {
+        let mut unpacker = Unpacker::new();
+        for (slot, bytes) in storage.packed_stacks().iter().enumerate() {
+            unpacker
+                .unpack(bytes, &mut stack)
+                .map_err(|why| corrupt(&path, format!("slot {slot}: {why}")))?;
+        }
     }
 
     let mut state = State::new(config.clone());
