@@ -29,6 +29,9 @@ pub enum Command {
     Render(RenderArgs),
     /// Replay one episode with given actions and write its observation stacks as raw bytes.
     Replay(ReplayArgs),
+    /// Write maps as ViZDoom scenarios: `<map>.wad` and `<map>.cfg` each, with the same
+    /// geometry, targets and time limit as the built-in simulator's.
+    ExportVizdoom(ExportVizdoomArgs),
     /// Measure simulator steps and rendered frames per second on one thread.
     Bench(BenchArgs),
     /// Score a checkpoint: greedy episodes with uniformly random instructions, per-target and
@@ -49,6 +52,17 @@ pub enum Command {
     /// Act in a training run: play episodes with the learner's policy, send rollouts, goal
     /// states and results over iceoryx2 (until SIGINT or SIGTERM).
     Run(ActArgs),
+}
+
+/// `actor export-vizdoom`.
+#[derive(Debug, Args)]
+pub struct ExportVizdoomArgs {
+    /// Maps to export (repeat the flag for several; default: all seven).
+    #[arg(long)]
+    pub map: Vec<MapName>,
+    /// Directory to write into (created if missing).
+    #[arg(long)]
+    pub out: PathBuf,
 }
 
 /// `actor eval`.
@@ -276,6 +290,23 @@ pub fn run(cli: Cli) -> Result<()> {
         }
         Command::Render(args) => render(&args)?,
         Command::Replay(args) => replay(&args)?,
+        Command::ExportVizdoom(args) => {
+            let maps = if args.map.is_empty() {
+                MapName::ALL.to_vec()
+            } else {
+                args.map
+            };
+            for map in maps {
+                let written = vizdoom::scenario::Scenario::new(map)
+                    .write(&args.out)
+                    .with_context(|| format!("writing {map} into {}", args.out.display()))?;
+                println!(
+                    "{map}: {} and {}",
+                    written.wad.display(),
+                    written.cfg.display()
+                );
+            }
+        }
         Command::Eval(args) if args.all => {
             if !args.run_dir.is_dir() {
                 anyhow::bail!("no run directory {}", args.run_dir.display());

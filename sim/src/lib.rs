@@ -167,6 +167,24 @@ pub fn uniform_index(rng: &mut impl Rng, n: usize) -> usize {
     ((uniform(rng) * n as f64) as usize).min(n - 1)
 }
 
+/// The item the player at `pos` touches, if any: the boxes (half-widths
+/// [`PLAYER_HALF_WIDTH`] and [`ITEM_HALF_WIDTH`]) overlap; of several, the nearest centre.
+pub fn touched(items: &[Item], pos: Point2<f64>) -> Option<usize> {
+    let touch = PLAYER_HALF_WIDTH + ITEM_HALF_WIDTH;
+    items
+        .iter()
+        .enumerate()
+        .filter(|(_, item)| {
+            (item.pos.x - pos.x).abs() < touch && (item.pos.y - pos.y).abs() < touch
+        })
+        .min_by(|(_, a), (_, b)| {
+            (a.pos - pos)
+                .norm_squared()
+                .total_cmp(&(b.pos - pos).norm_squared())
+        })
+        .map(|(i, _)| i)
+}
+
 /// One simulator instance. Every buffer is allocated by [`Env::new`]; `reset` and `step`
 /// allocate nothing.
 #[derive(Debug, Clone)]
@@ -441,19 +459,7 @@ impl Env {
         } else {
             self.momentum *= FRICTION;
         }
-        let touch = PLAYER_HALF_WIDTH + ITEM_HALF_WIDTH;
-        self.items
-            .iter()
-            .enumerate()
-            .filter(|(_, item)| {
-                (item.pos.x - self.pos.x).abs() < touch && (item.pos.y - self.pos.y).abs() < touch
-            })
-            .min_by(|(_, a), (_, b)| {
-                (a.pos - self.pos)
-                    .norm_squared()
-                    .total_cmp(&(b.pos - self.pos).norm_squared())
-            })
-            .map(|(i, _)| i)
+        touched(&self.items, self.pos)
     }
 
     /// Moves by the momentum, one axis at a time: a wall in the way stops that axis at the wall
