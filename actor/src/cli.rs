@@ -8,6 +8,7 @@ use proto::{Action, MapName};
 
 use report::summary;
 
+use crate::world::{EnvKind, VizdoomArgs};
 use crate::{acting, bench, eval, ipc_bench, picture, random_agent, video};
 use sim::{Env, seeded_rng, uniform_index};
 
@@ -80,9 +81,16 @@ pub struct EvalArgs {
     /// Seed of the evaluation episodes (the same for every checkpoint of a run).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Episodes played side by side through one forward pass.
-    #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(u64).range(1..=500))]
-    pub batch: u64,
+    /// Episodes played side by side through one forward pass (default 50; with --env vizdoom
+    /// each is a ViZDoom game of its own, default 2).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=500))]
+    pub batch: Option<u64>,
+    /// The engine the episodes are played in: the built-in simulator, or ViZDoom on the map
+    /// exported (the same layouts, by the same rules).
+    #[arg(long, value_enum, default_value = "builtin", conflicts_with_all = ["all", "record", "video"])]
+    pub env: EnvKind,
+    #[command(flatten)]
+    pub vizdoom: VizdoomArgs,
     /// Append the result to the run's eval.csv.
     #[arg(long)]
     pub record: bool,
@@ -103,6 +111,12 @@ pub struct EvalArgs {
 }
 
 impl EvalArgs {
+    /// Episodes side by side: as given, else 50 (2 ViZDoom games).
+    pub fn batch(&self) -> usize {
+        self.batch
+            .unwrap_or(if self.env == EnvKind::Vizdoom { 2 } else { 50 }) as usize
+    }
+
     /// Episodes to play: as given, else 8 videos or 500 scored episodes.
     pub fn episodes(&self) -> u64 {
         self.episodes
@@ -316,7 +330,7 @@ pub fn run(cli: Cli) -> Result<()> {
                 &args.run_dir,
                 args.episodes(),
                 args.seed,
-                args.batch as usize,
+                args.batch(),
                 args.watch,
                 &|| stop.load(std::sync::atomic::Ordering::Relaxed),
             )?;
@@ -347,13 +361,22 @@ pub fn run(cli: Cli) -> Result<()> {
                     }
                 }
             } else {
-                let results = eval::play_greedy(
-                    &policy,
-                    map,
-                    args.episodes(),
-                    args.seed,
-                    args.batch as usize,
-                )?;
+                let results = match args.env {
+                    EnvKind::Builtin => {
+                        eval::play_greedy(&policy, map, args.episodes(), args.seed, args.batch())?
+                    }
+                    EnvKind::Vizdoom => {
+                        let mut games = args.vizdoom.games(map, args.seed, args.batch(), "eval")?;
+                        eval::play_greedy_watched(
+                            &policy,
+                            map,
+                            args.episodes(),
+                            args.seed,
+                            &mut games,
+                            &mut |_, _, _| {},
+                        )?
+                    }
+                };
                 let values = eval::values_or_warn(&policy, &args.run_dir, map);
                 let evaluation = eval::score(map, &path, updates, &results, &values);
                 if args.record {
@@ -362,6 +385,9 @@ pub fn run(cli: Cli) -> Result<()> {
                 if args.json {
                     println!("{}", serde_json::to_string(&evaluation)?);
                 } else {
+                    if args.env == EnvKind::Vizdoom {
+                        println!("played in ViZDoom, on the layouts of the built-in evaluation");
+                    }
                     print!("{}", evaluation.to_table());
                 }
             }

@@ -17,6 +17,7 @@ use proto::{Action, MapName, STACK_BYTES};
 use serde::Serialize;
 
 use crate::stats::wilson_interval;
+use crate::world::World;
 use sim::{Env, seeded_rng, uniform_index};
 
 /// The score of one target.
@@ -93,8 +94,8 @@ pub fn load_policy(path: &Path) -> Result<(Policy, MapName, u64)> {
     Ok((trained.policy, trained.map, updates))
 }
 
-/// Plays `episodes` greedy episodes of `map` with `policy`; returns (instruction, success) of
-/// each, in episode order.
+/// Plays `episodes` greedy episodes of `map` with `policy` in the built-in simulator; returns
+/// (instruction, success) of each, in episode order.
 pub fn play_greedy(
     policy: &Policy,
     map: MapName,
@@ -102,36 +103,38 @@ pub fn play_greedy(
     seed: u64,
     batch: usize,
 ) -> Result<Vec<(usize, bool)>> {
-    play_greedy_watched(policy, map, episodes, seed, batch, &mut |_, _, _| {})
+    let mut pool: Vec<Env> = (0..batch).map(|_| Env::new(map, seed)).collect();
+    play_greedy_watched(policy, map, episodes, seed, &mut pool, &mut |_, _, _| {})
 }
 
-/// [`play_greedy`], calling `watch(episode, env, outcome)` after each episode's reset and
-/// after each of its steps (with the outcome on the step that ends it).
-pub fn play_greedy_watched(
+/// [`play_greedy`] in any [`World`], as many episodes at a time as `pool` has worlds, calling
+/// `watch(episode, world, outcome)` after each episode's reset and after each of its steps
+/// (with the outcome on the step that ends it).
+pub fn play_greedy_watched<W: World>(
     policy: &Policy,
     map: MapName,
     episodes: u64,
     seed: u64,
-    batch: usize,
-    watch: &mut dyn FnMut(u64, &Env, Option<Outcome>),
+    pool: &mut [W],
+    watch: &mut dyn FnMut(u64, &W, Option<Outcome>),
 ) -> Result<Vec<(usize, bool)>> {
+    assert!(!pool.is_empty(), "at least one world");
     let device = Device::Cpu;
     let n_targets = map.targets().len();
     let config = policy.config().clone();
     let mut results = Vec::with_capacity(episodes as usize);
     let mut first = 0u64;
     while first < episodes {
-        let count = (episodes - first).min(batch as u64) as usize;
-        let mut envs: Vec<Env> = Vec::with_capacity(count);
+        let count = (episodes - first).min(pool.len() as u64) as usize;
+        let envs = &mut pool[..count];
         let mut instructions = Vec::with_capacity(count);
-        for i in first..first + count as u64 {
-            let mut env = Env::new(map, seed);
+        for (k, env) in envs.iter_mut().enumerate() {
+            let i = first + k as u64;
             env.reseed(seed, i);
             let mut rng = seeded_rng(seed, (1 << 40) | i);
             let instruction = uniform_index(&mut rng, n_targets);
-            env.reset(instruction);
-            watch(i, &env, None);
-            envs.push(env);
+            env.reset(instruction)?;
+            watch(i, env, None);
             instructions.push(instruction as u32);
         }
         let mut h = vec![0f32; count * config.lstm];
@@ -169,7 +172,7 @@ pub fn play_greedy_watched(
                     .max_by(|&a, &b| logits[i][a].total_cmp(&logits[i][b]))
                     .expect("three logits");
                 let action = Action::from_index(best).expect("action index");
-                outcome[k] = envs[k].step(action).outcome;
+                outcome[k] = envs[k].step(action)?.outcome;
                 watch(first + k as u64, &envs[k], outcome[k]);
             }
         }

@@ -18,3 +18,4 @@ pub mod random_agent;
 pub mod signals;
 pub mod stats;
 pub mod video;
+pub mod world;

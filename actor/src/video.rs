@@ -72,18 +72,26 @@ pub fn record(
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let mut moments: Vec<Vec<Moment>> = (0..episodes).map(|_| Vec::new()).collect();
     let mut scenes: Vec<Option<Env>> = (0..episodes).map(|_| None).collect();
-    play_greedy_watched(policy, map, episodes, seed, 8, &mut |i, env, outcome| {
-        let i = i as usize;
-        moments[i].push(Moment {
-            view: newest_frame(env.observation()),
-            position: env.position(),
-            heading_deg: bam_to_degrees(env.heading()),
-            outcome,
-        });
-        if outcome.is_some() {
-            scenes[i] = Some(env.clone());
-        }
-    })?;
+    let mut pool: Vec<Env> = (0..8).map(|_| Env::new(map, seed)).collect();
+    play_greedy_watched(
+        policy,
+        map,
+        episodes,
+        seed,
+        &mut pool,
+        &mut |i, env, outcome| {
+            let i = i as usize;
+            moments[i].push(Moment {
+                view: newest_frame(env.observation()),
+                position: env.position(),
+                heading_deg: bam_to_degrees(env.heading()),
+                outcome,
+            });
+            if outcome.is_some() {
+                scenes[i] = Some(env.clone());
+            }
+        },
+    )?;
     let mut videos = Vec::new();
     for (i, (moments, env)) in moments.iter().zip(&scenes).enumerate() {
         let env = env.as_ref().expect("every episode ends");

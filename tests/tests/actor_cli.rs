@@ -231,6 +231,133 @@ fn eval_scores_a_checkpoint_as_json_and_films_its_episodes() {
     assert_one_line_error(&out, 2, "--video", "--all with --video");
 }
 
+/// The per-target episode counts of an eval's JSON: the instructions it drew.
+fn episodes_per_target(j: &Value) -> Vec<u64> {
+    j["targets"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| t["episodes"].as_u64().unwrap())
+        .collect()
+}
+
+#[test]
+fn eval_in_vizdoom_plays_the_built_in_evaluations_episodes_or_says_what_is_missing() {
+    let scratch = Scratch::new("eval-vizdoom");
+    let dir = scratch.path().join("run");
+    evaluable_run(&dir);
+    let d = dir.to_str().unwrap();
+    let out = run(
+        "actor",
+        &[
+            "eval",
+            "--run-dir",
+            d,
+            "--env",
+            "vizdoom",
+            "--vizdoom-venv",
+            "/no/venv",
+        ],
+    );
+    assert_one_line_error(
+        &out,
+        1,
+        "no ViZDoom venv: /no/venv/bin/python does not exist",
+        "no venv",
+    );
+    let out = run(
+        "actor",
+        &["eval", "--run-dir", d, "--env", "vizdoom", "--record"],
+    );
+    assert_one_line_error(&out, 2, "--record", "--record in ViZDoom");
+
+    let venv = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../.vizdoom/venv");
+    if !venv.join("bin/python").is_file() {
+        println!(
+            "the ViZDoom half: skipped, no venv at {} (deploy/vizdoom.sh setup)",
+            venv.display()
+        );
+        return;
+    }
+    let games = scratch.path().join("games");
+    let args = [
+        "eval",
+        "--run-dir",
+        d,
+        "--episodes",
+        "12",
+        "--seed",
+        "4",
+        "--json",
+    ];
+    let ours = run("actor", &args);
+    assert!(ours.status.success(), "{}", stderr(&ours));
+    let mut in_vizdoom = args.to_vec();
+    let (v, g) = (venv.to_str().unwrap(), games.to_str().unwrap());
+    in_vizdoom.extend(["--env", "vizdoom", "--vizdoom-venv", v, "--vizdoom-dir", g]);
+    let doom = run("actor", &in_vizdoom);
+    assert!(doom.status.success(), "{}", stderr(&doom));
+    let (ours, doom): (Value, Value) = (
+        serde_json::from_str(stdout(&ours).trim()).unwrap(),
+        serde_json::from_str(stdout(&doom).trim()).unwrap(),
+    );
+    // The same 12 episodes: the same instructions, so the same count per target.
+    assert_eq!(doom["episodes"].as_u64(), Some(12));
+    assert_eq!(episodes_per_target(&doom), episodes_per_target(&ours));
+    // Two games (the default), each with its scenario's files and its own stderr.
+    for file in [
+        "studio-2n2h.wad",
+        "studio-2n2h.cfg",
+        "lsa_env.py",
+        "eval-0.stderr",
+        "eval-1.stderr",
+    ] {
+        assert!(games.join(file).is_file(), "{file}");
+    }
+}
+
+#[test]
+fn export_vizdoom_writes_a_wad_and_a_cfg_per_map() {
+    let scratch = Scratch::new("export-vizdoom");
+    let out_dir = scratch.path().join("maps");
+    let out = run(
+        "actor",
+        &[
+            "export-vizdoom",
+            "--map",
+            "maze-2n2h",
+            "--map",
+            "tiny-2n",
+            "--out",
+            out_dir.to_str().unwrap(),
+        ],
+    );
+    assert!(out.status.success(), "{}", stderr(&out));
+    let mut files: Vec<String> = std::fs::read_dir(&out_dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .collect();
+    files.sort();
+    assert_eq!(
+        files,
+        [
+            "maze-2n2h.cfg",
+            "maze-2n2h.wad",
+            "tiny-2n.cfg",
+            "tiny-2n.wad"
+        ]
+    );
+    let wad = std::fs::read(out_dir.join("tiny-2n.wad")).unwrap();
+    assert_eq!(&wad[..4], b"PWAD");
+    let cfg = std::fs::read_to_string(out_dir.join("tiny-2n.cfg")).unwrap();
+    assert!(cfg.contains("doom_scenario_path = tiny-2n.wad"), "{cfg}");
+    let out = run(
+        "actor",
+        &["export-vizdoom", "--map", "studio-9n", "--out", "x"],
+    );
+    assert_one_line_error(&out, 2, "studio-9n", "an unknown map");
+}
+
 #[test]
 fn render_writes_the_observation_depth_and_top_down_pngs() {
     let dir = Scratch::new("render");
