@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
-use proto::{Action, MapName};
+use proto::{Action, FRAME_BYTES, MapName, STACK_BYTES};
 
 use report::summary;
 
@@ -222,6 +222,12 @@ pub struct RandomArgs {
     /// Print one JSON object instead of a table.
     #[arg(long)]
     pub json: bool,
+    /// The engine: the built-in simulator, or ViZDoom on the map exported (the same episodes;
+    /// --threads games, one env process each).
+    #[arg(long, value_enum, default_value = "builtin")]
+    pub env: EnvKind,
+    #[command(flatten)]
+    pub vizdoom: VizdoomArgs,
 }
 
 /// `actor render`.
@@ -236,6 +242,12 @@ pub struct RenderArgs {
     /// Directory to write the PNGs into (created if missing).
     #[arg(long)]
     pub out: PathBuf,
+    /// With `vizdoom`: also play the episode in ViZDoom and write `engines.png`, each step's
+    /// newest frame in both engines side by side.
+    #[arg(long, value_enum, default_value = "builtin")]
+    pub env: EnvKind,
+    #[command(flatten)]
+    pub vizdoom: VizdoomArgs,
 }
 
 /// `actor replay`.
@@ -289,12 +301,20 @@ fn positive_seconds(s: &str) -> Result<f64, String> {
 pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Random(args) => {
-            let tally = random_agent::play_parallel(
-                args.map,
-                args.seed,
-                args.episodes,
-                args.threads as usize,
-            );
+            let tally = match args.env {
+                EnvKind::Builtin => random_agent::play_parallel(
+                    args.map,
+                    args.seed,
+                    args.episodes,
+                    args.threads as usize,
+                ),
+                EnvKind::Vizdoom => {
+                    let mut games =
+                        args.vizdoom
+                            .games(args.map, args.seed, args.threads as usize, "random")?;
+                    random_agent::play_in_parallel(&mut games, args.map, args.seed, args.episodes)?
+                }
+            };
             let report = random_agent::Report::new(args.map, &tally);
             if args.json {
                 println!("{}", serde_json::to_string(&report)?);
@@ -498,17 +518,58 @@ fn render(args: &RenderArgs) -> Result<()> {
         .with_context(|| format!("cannot create {}", args.out.display()))?;
     let mut env = Env::new(args.map, args.seed);
     let mut rng = seeded_rng(args.seed, 1);
-    env.reset(uniform_index(&mut rng, args.map.targets().len()));
+    let instruction = uniform_index(&mut rng, args.map.targets().len());
+    env.reset(instruction);
     picture::write_stack(
         env.observation(),
         &args.out.join("observation.png"),
         &args.out.join("depth.png"),
     )?;
+    // ViZDoom plays the same episode (the same layout, drawn from the same seed) beside it.
+    let mut doom = match args.env {
+        EnvKind::Builtin => None,
+        EnvKind::Vizdoom => {
+            let mut game = args
+                .vizdoom
+                .games(args.map, args.seed, 1, "render")?
+                .pop()
+                .expect("one game");
+            game.reset(instruction)?;
+            Some(game)
+        }
+    };
+    let newest = |stack: &[u8]| stack[STACK_BYTES - FRAME_BYTES..].to_vec();
+    let mut poses = Vec::new();
+    let mut pose = |label: String, env: &Env, doom: &Option<vizdoom::env::VizdoomEnv>| {
+        if let Some(game) = doom {
+            poses.push(picture::EnginePose {
+                label,
+                vizdoom_full: game.frame().rgb.clone(),
+                vizdoom: newest(game.observation()),
+                ours: newest(env.observation()),
+            });
+        }
+    };
+    pose("reset".into(), &env, &doom);
     let mut path = vec![env.position()];
-    while !env.step(Action::ALL[uniform_index(&mut rng, 3)]).done() {
+    loop {
+        let action = Action::ALL[uniform_index(&mut rng, 3)];
+        let done = env.step(action).done();
+        if let Some(game) = doom.as_mut() {
+            game.step(action)?;
+        }
+        pose(format!("step {}", env.steps()), &env, &doom);
+        if done {
+            break;
+        }
         path.push(env.position());
     }
     path.push(env.position());
+    if args.env == EnvKind::Vizdoom {
+        let step = poses.len().div_ceil(6).max(1);
+        let shown: Vec<_> = poses.into_iter().step_by(step).collect();
+        picture::write_engines(&shown, &args.out.join("engines.png"))?;
+    }
     let heading = sim::bam_to_degrees(env.heading());
     picture::write_top_down(
         env.geometry(),
@@ -519,7 +580,12 @@ fn render(args: &RenderArgs) -> Result<()> {
         &args.out.join("top_down.png"),
     )?;
     println!(
-        "wrote observation.png, depth.png and top_down.png to {} (instruction {}: {})",
+        "wrote observation.png, depth.png{} and top_down.png to {} (instruction {}: {})",
+        if args.env == EnvKind::Vizdoom {
+            ", engines.png"
+        } else {
+            ""
+        },
         args.out.display(),
         env.instruction(),
         args.map.targets()[env.instruction()].class

@@ -7,7 +7,10 @@ use proto::rollout::Outcome;
 use proto::{Action, Difficulty, MapName};
 use serde::Serialize;
 
+use anyhow::Result;
+
 use crate::stats::wilson_interval;
+use crate::world::World;
 use sim::{Env, seeded_rng, uniform_index};
 
 /// Per-instruction counts of one random-agent run.
@@ -43,26 +46,69 @@ impl Tally {
 
 /// Plays episodes `range` of the run `seed` on `map` with uniformly random actions.
 pub fn play(map: MapName, seed: u64, range: std::ops::Range<u64>) -> Tally {
-    let n = map.targets().len();
     let mut env = Env::new(map, seed);
     env.set_rendering(false);
+    play_in(&mut env, map, seed, range).expect("the built-in simulator does not fail")
+}
+
+/// [`play`] in any [`World`]: episode `i` has the same layout, instruction and actions in
+/// every world, so two engines' tallies differ only by what the engines do.
+pub fn play_in<W: World>(
+    world: &mut W,
+    map: MapName,
+    seed: u64,
+    range: std::ops::Range<u64>,
+) -> Result<Tally> {
+    let n = map.targets().len();
     let mut tally = Tally::new(n);
     for episode in range {
-        env.reseed(seed, episode);
+        world.reseed(seed, episode);
         let mut rng = seeded_rng(seed, episode ^ (1 << 63));
         let instruction = uniform_index(&mut rng, n);
-        env.reset(instruction);
+        world.reset(instruction)?;
+        let mut steps = 0;
         loop {
-            let result = env.step(Action::ALL[uniform_index(&mut rng, Action::ALL.len())]);
+            let result = world.step(Action::ALL[uniform_index(&mut rng, Action::ALL.len())])?;
+            steps += 1;
             if let Some(outcome) = result.outcome {
                 tally.episodes[instruction] += 1;
                 tally.successes[instruction] += u64::from(outcome == Outcome::Success);
-                tally.steps += env.steps() as u64;
+                tally.steps += steps;
                 break;
             }
         }
     }
-    tally
+    Ok(tally)
+}
+
+/// `episodes` episodes split over `worlds`, each on a thread of its own, their tallies summed.
+pub fn play_in_parallel<W: World + Send>(
+    worlds: &mut [W],
+    map: MapName,
+    seed: u64,
+    episodes: u64,
+) -> Result<Tally> {
+    let chunk = episodes.div_ceil(worlds.len() as u64);
+    let tallies: Vec<Result<Tally>> = std::thread::scope(|scope| {
+        let handles: Vec<_> = worlds
+            .iter_mut()
+            .enumerate()
+            .map(|(t, world)| {
+                let t = t as u64;
+                let range = (t * chunk).min(episodes)..((t + 1) * chunk).min(episodes);
+                scope.spawn(move || play_in(world, map, seed, range))
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().expect("random-agent thread panicked"))
+            .collect()
+    });
+    let mut total = Tally::new(map.targets().len());
+    for t in tallies {
+        total.merge(&t?);
+    }
+    Ok(total)
 }
 
 /// Plays `episodes` episodes on `threads` threads and sums their tallies.
@@ -197,5 +243,9 @@ mod tests {
         let three = play_parallel(MapName::Studio2N2H, 7, 3_000, 3);
         assert_eq!(one, three);
         assert_eq!(one.episodes.iter().sum::<u64>(), 3_000);
+        // Any world plays the same episodes: two rendering simulators as worlds.
+        let mut worlds: Vec<Env> = (0..2).map(|_| Env::new(MapName::Studio2N2H, 7)).collect();
+        let two = play_in_parallel(&mut worlds, MapName::Studio2N2H, 7, 3_000).unwrap();
+        assert_eq!(one, two);
     }
 }

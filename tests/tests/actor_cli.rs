@@ -314,6 +314,30 @@ fn eval_in_vizdoom_plays_the_built_in_evaluations_episodes_or_says_what_is_missi
     ] {
         assert!(games.join(file).is_file(), "{file}");
     }
+
+    // The same episode rendered in both engines, one row per shown step.
+    let pictures = scratch.path().join("pictures");
+    let out = run(
+        "actor",
+        &[
+            "render",
+            "--seed",
+            "3",
+            "--env",
+            "vizdoom",
+            "--vizdoom-venv",
+            v,
+            "--vizdoom-dir",
+            g,
+            "--out",
+            pictures.to_str().unwrap(),
+        ],
+    );
+    assert!(out.status.success(), "{}", stderr(&out));
+    let engines = image::open(pictures.join("engines.png")).unwrap();
+    // 110 + 480 + 2 · (336 + 6) + 6 wide; a 36-pixel strip and rows of 360 + 6.
+    assert_eq!(engines.width(), 1280);
+    assert_eq!((engines.height() - 36) % 366, 0);
 }
 
 #[test]
