@@ -9,7 +9,7 @@ use proto::{Action, FRAME_BYTES, MapName, STACK_BYTES};
 use report::summary;
 
 use crate::world::{EnvKind, VizdoomArgs};
-use crate::{acting, bench, eval, ipc_bench, picture, random_agent, video};
+use crate::{acting, bench, engines, eval, ipc_bench, picture, random_agent, video};
 use sim::{Env, seeded_rng, uniform_index};
 
 /// The L-SA actor and its built-in first-person simulator.
@@ -26,6 +26,9 @@ pub struct Cli {
 pub enum Command {
     /// Play episodes with a uniformly random agent and print per-target success rates.
     Random(RandomArgs),
+    /// Play the same random episodes in the built-in simulator and in ViZDoom, step by step,
+    /// and count where and why the two players' paths part.
+    CompareEngines(CompareArgs),
     /// Write PNGs of the first observation and a top-down map of one random episode.
     Render(RenderArgs),
     /// Replay one episode with given actions and write its observation stacks as raw bytes.
@@ -53,6 +56,25 @@ pub enum Command {
     /// Act in a training run: play episodes with the learner's policy, send rollouts, goal
     /// states and results over iceoryx2 (until SIGINT or SIGTERM).
     Run(ActArgs),
+}
+
+/// `actor compare-engines`.
+#[derive(Debug, Args)]
+pub struct CompareArgs {
+    /// Map to play.
+    #[arg(long, default_value = "studio-2n2h")]
+    pub map: MapName,
+    /// Episodes to compare.
+    #[arg(long, default_value_t = 1000)]
+    pub episodes: u64,
+    /// Seed of the episodes (as `actor random`'s).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    #[command(flatten)]
+    pub vizdoom: VizdoomArgs,
 }
 
 /// `actor export-vizdoom`.
@@ -320,6 +342,25 @@ pub fn run(cli: Cli) -> Result<()> {
                 println!("{}", serde_json::to_string(&report)?);
             } else {
                 print!("{}", report.to_table());
+            }
+        }
+        Command::CompareEngines(args) => {
+            let mut game = args
+                .vizdoom
+                .games(args.map, args.seed, 1, "compare")?
+                .pop()
+                .expect("one game");
+            let found = engines::compare(
+                &mut game,
+                |g| (g.position(), g.heading_degrees()),
+                args.map,
+                args.seed,
+                args.episodes,
+            )?;
+            if args.json {
+                println!("{}", serde_json::to_string(&found)?);
+            } else {
+                print!("{}", found.to_table());
             }
         }
         Command::Render(args) => render(&args)?,

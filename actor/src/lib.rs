@@ -10,6 +10,7 @@
 pub mod acting;
 pub mod bench;
 pub mod cli;
+pub mod engines;
 pub mod eval;
 pub mod ipc_bench;
 pub mod novelty;

@@ -44,15 +44,9 @@ impl Tally {
     }
 }
 
-/// Plays episodes `range` of the run `seed` on `map` with uniformly random actions.
-pub fn play(map: MapName, seed: u64, range: std::ops::Range<u64>) -> Tally {
-    let mut env = Env::new(map, seed);
-    env.set_rendering(false);
-    play_in(&mut env, map, seed, range).expect("the built-in simulator does not fail")
-}
-
-/// [`play`] in any [`World`]: episode `i` has the same layout, instruction and actions in
-/// every world, so two engines' tallies differ only by what the engines do.
+/// Plays episodes `range` of the run `seed` on `map` with uniformly random actions, in any
+/// [`World`]: episode `i` has the same layout, instruction and actions in every world, so two
+/// engines' tallies differ only by what the engines do.
 pub fn play_in<W: World>(
     world: &mut W,
     map: MapName,
@@ -113,25 +107,15 @@ pub fn play_in_parallel<W: World + Send>(
 
 /// Plays `episodes` episodes on `threads` threads and sums their tallies.
 pub fn play_parallel(map: MapName, seed: u64, episodes: u64, threads: usize) -> Tally {
-    let threads = threads.max(1) as u64;
-    let chunk = episodes.div_ceil(threads);
-    let tallies: Vec<Tally> = std::thread::scope(|scope| {
-        let handles: Vec<_> = (0..threads)
-            .map(|t| {
-                let range = (t * chunk).min(episodes)..((t + 1) * chunk).min(episodes);
-                scope.spawn(move || play(map, seed, range))
-            })
-            .collect();
-        handles
-            .into_iter()
-            .map(|h| h.join().expect("random-agent thread panicked"))
-            .collect()
-    });
-    let mut total = Tally::new(map.targets().len());
-    for t in &tallies {
-        total.merge(t);
-    }
-    total
+    let mut worlds: Vec<Env> = (0..threads.max(1))
+        .map(|_| {
+            let mut env = Env::new(map, seed);
+            env.set_rendering(false);
+            env
+        })
+        .collect();
+    play_in_parallel(&mut worlds, map, seed, episodes)
+        .expect("the built-in simulator does not fail")
 }
 
 /// One target's line of the report.

@@ -254,27 +254,38 @@ fn parent_of(pid: i32) -> Option<i32> {
         .ok()
 }
 
-/// The newest process of the run `prefix` whose binary is `name` (found by `--prefix P` on its
-/// command line), leaving out children of a process of the same binary: the daemon's forked
+/// The processes of the run `prefix` whose binary is `name` (found by `--prefix P` on their
+/// command lines), leaving out children of a process of the same binary: the daemon's forked
 /// snapshot writer has the daemon's command line.
-fn pid_of(name: &str, prefix: &str) -> Option<i32> {
+fn pids_of(name: &str, prefix: &str) -> Vec<i32> {
     let is = |words: &[String]| {
         words
             .first()
             .is_some_and(|w| w.ends_with(&format!("/{name}")))
             && words.iter().any(|w| w == prefix)
     };
-    let mut found = None;
-    for entry in std::fs::read_dir("/proc").ok()?.flatten() {
-        let Ok(pid) = entry.file_name().to_string_lossy().parse::<i32>() else {
-            continue;
-        };
-        let forked = parent_of(pid).is_some_and(|p| is(&cmdline(p)));
-        if is(&cmdline(pid)) && !forked && found.is_none_or(|f| pid > f) {
-            found = Some(pid);
-        }
-    }
-    found
+    let Ok(entries) = std::fs::read_dir("/proc") else {
+        return Vec::new();
+    };
+    entries
+        .flatten()
+        .filter_map(|entry| entry.file_name().to_string_lossy().parse::<i32>().ok())
+        .filter(|&pid| is(&cmdline(pid)) && !parent_of(pid).is_some_and(|p| is(&cmdline(p))))
+        .collect()
+}
+
+/// The newest of [`pids_of`].
+fn pid_of(name: &str, prefix: &str) -> Option<i32> {
+    pids_of(name, prefix).into_iter().max()
+}
+
+/// The word after `flag` on `pid`'s command line.
+fn flag_of(pid: i32, flag: &str) -> Option<String> {
+    let words = cmdline(pid);
+    words
+        .windows(2)
+        .find(|w| w[0] == flag)
+        .map(|w| w[1].clone())
 }
 
 fn kill_9(pid: i32) {
@@ -379,10 +390,14 @@ fn a_killed_actor_is_restarted_and_the_run_goes_on() {
         (run.updates() > 0).then_some(())
     });
     let actor = wait_for("an actor", LONG, || pid_of("actor", &run.prefix));
+    let id = flag_of(actor, "--actor-id");
     kill_9(actor);
     run.wait_for_log("exited with signal 9; restarting it");
+    // The same actor id in a new process: with two actors, the other one is no restart.
     let restarted = wait_for("the restarted actor", LONG, || {
-        pid_of("actor", &run.prefix).filter(|&p| p != actor)
+        pids_of("actor", &run.prefix)
+            .into_iter()
+            .find(|&p| p != actor && flag_of(p, "--actor-id") == id)
     });
     let words = cmdline(restarted);
     assert!(words.windows(2).any(|w| w == ["--life", "1"]), "{words:?}");

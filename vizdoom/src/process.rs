@@ -103,21 +103,25 @@ impl EnvProcess {
         cfg: &Path,
         stderr: &Path,
     ) -> Result<EnvProcess, ProcessError> {
-        let log = std::fs::File::create(stderr).map_err(|source| ProcessError::Spawn {
+        let spawn_err = |source| ProcessError::Spawn {
             python: python.display().to_string(),
             source,
-        })?;
-        let mut child = Command::new(python)
-            .arg(script)
-            .arg(cfg)
+        };
+        let log = std::fs::File::create(stderr).map_err(spawn_err)?;
+        // It runs in the scenario's directory, where ViZDoom writes its `_vizdoom.ini`; the
+        // paths are made absolute first (not canonical: a venv's interpreter is a symlink that
+        // must stay one).
+        let absolute = |p: &Path| std::path::absolute(p).map_err(spawn_err);
+        let (program, script, cfg) = (absolute(python)?, absolute(script)?, absolute(cfg)?);
+        let mut child = Command::new(&program)
+            .arg(&script)
+            .arg(&cfg)
+            .current_dir(cfg.parent().expect("a file's directory"))
             .stdin(Stdio::piped())
             .stdout(Stdio::piped())
             .stderr(log)
             .spawn()
-            .map_err(|source| ProcessError::Spawn {
-                python: python.display().to_string(),
-                source,
-            })?;
+            .map_err(spawn_err)?;
         let mut process = EnvProcess {
             input: BufWriter::new(child.stdin.take().expect("piped")),
             output: BufReader::new(child.stdout.take().expect("piped")),

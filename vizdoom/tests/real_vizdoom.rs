@@ -68,4 +68,9 @@ fn the_player_moves_and_turns_as_in_the_simulator() {
             }
         }
     }
+    // Once the game has ended, its settings file is beside the scenario, not where the test
+    // was started.
+    drop(doom);
+    assert!(setup.dir.join("_vizdoom.ini").is_file());
+    assert!(!Path::new("_vizdoom.ini").exists());
 }
