@@ -120,11 +120,6 @@ impl VizdoomEnv {
         self.layout.reseed(seed, stream);
     }
 
-    /// Starts each episode with a uniformly random heading (as `sim::Env`).
-    pub fn set_random_heading(&mut self, on: bool) {
-        self.layout.set_random_heading(on);
-    }
-
     /// The targets of this episode, in instruction order.
     pub fn items(&self) -> &[Item] {
         self.layout.items()
@@ -166,23 +161,6 @@ impl VizdoomEnv {
             slot.copy_from_slice(first);
         }
         Ok(())
-    }
-
-    /// Runs `commands` (e.g. [`Scenario::move_player_command`]) in a fresh episode's first tic
-    /// after its layout: for rendering a chosen pose.
-    pub fn reset_with(&mut self, instruction: usize, extra: &[String]) -> Result<(), ProcessError> {
-        self.layout.reset(instruction);
-        let mut commands = self
-            .scenario
-            .layout_commands(self.layout.items(), self.layout.heading());
-        commands.extend_from_slice(extra);
-        self.process.reset(&commands, &mut self.frame)?;
-        self.expect_live()
-    }
-
-    /// The scenario it plays.
-    pub fn scenario(&self) -> &Scenario {
-        &self.scenario
     }
 
     /// Plays one action: 4 tics (the first step 3, after the reset's tic), ending the episode
