@@ -152,33 +152,43 @@ fn measure(args: &BenchArgs, prefix: &str, dir: &std::path::Path) -> Result<()> 
         .subscriber_builder()
         .create()
         .map_err(|e| anyhow::anyhow!("querying subscriber: {e:?}"))?;
-    let stored = |deadline: Instant| -> Result<u64> {
+    // Waits until the daemon holds at least `n` goal states (0: until it publishes); fails
+    // when that count has not grown for `secs`.
+    let held = |n: u64, secs: u64| -> Result<()> {
+        let mut deadline = Instant::now() + Duration::from_secs(secs);
         let mut last = None;
-        while last.is_none() {
-            if Instant::now() > deadline {
-                bail!(
-                    "the daemon published nothing (see {})",
-                    dir.join("daemon.log").display()
-                );
-            }
+        loop {
             while let Some(s) = querying.receive().map_err(|e| anyhow::anyhow!("{e:?}"))? {
+                if last.is_none_or(|held| s.goal_states > held) {
+                    deadline = Instant::now() + Duration::from_secs(secs);
+                }
                 last = Some(s.goal_states);
             }
-            if last.is_none() {
-                std::thread::sleep(Duration::from_millis(2));
+            match last {
+                Some(held) if held >= n => return Ok(()),
+                _ if Instant::now() > deadline => bail!(
+                    "the daemon {} for {secs} s (see {})",
+                    match last {
+                        None => "published nothing".to_string(),
+                        Some(held) => format!("held {held} of {n} goal states"),
+                    },
+                    dir.join("daemon.log").display()
+                ),
+                _ => std::thread::sleep(Duration::from_millis(2)),
             }
         }
-        Ok(last.unwrap_or_default())
     };
-    stored(Instant::now() + Duration::from_secs(30))?;
+    held(0, 30)?;
 
-    // Ingest: goal states as actors send them, into shared memory, as fast as they go.
+    // Ingest: goal states as actors send them, into shared memory, as fast as they go. Until
+    // the daemon's subscriber has connected to this new publisher, iceoryx2 drops what does not
+    // fit its 16-slot buffer instead of waiting (`NoConnectedReceiverAndBufferIsFull`), so the
+    // first goal state goes alone and the clock starts once the daemon holds it.
     let publisher = proto::goal::open_service(&node, &names)?
         .publisher_builder()
         .create()
         .map_err(|e| anyhow::anyhow!("goal publisher: {e:?}"))?;
-    let started = Instant::now();
-    for i in 0..args.capacity {
+    let send = |i: usize| -> Result<()> {
         let (label, stack) = &goals[i % goals.len()];
         let mut sample = publisher
             .loan_uninit()
@@ -195,11 +205,18 @@ fn measure(args: &BenchArgs, prefix: &str, dir: &std::path::Path) -> Result<()> 
             sample.assume_init()
         };
         sample.send().map_err(|e| anyhow::anyhow!("send: {e:?}"))?;
+        Ok(())
+    };
+    send(0)?;
+    held(1, 30)?;
+    let started = Instant::now();
+    for i in 1..args.capacity {
+        send(i)?;
     }
-    while stored(Instant::now() + Duration::from_secs(30))? < args.capacity as u64 {
-        std::thread::sleep(Duration::from_millis(1));
-    }
-    let ingest = started.elapsed().as_secs_f64();
+    held(args.capacity as u64, 30)?;
+    // The first goal state went before the clock started.
+    let ingest_per_s = (args.capacity - 1) as f64 / started.elapsed().as_secs_f64();
+    let ingest_mb_per_s = ingest_per_s * STACK_BYTES as f64 / 1e6;
 
     // Round trips with the storage full.
     let mut client = DaemonClient::open(prefix, 0).map_err(anyhow::Error::msg)?;
@@ -254,9 +271,7 @@ fn measure(args: &BenchArgs, prefix: &str, dir: &std::path::Path) -> Result<()> 
         .context("cannot restart the daemon")?;
     let pid = child.id();
     let mut daemon = Daemon(Some(child));
-    while stored(Instant::now() + Duration::from_secs(120))? < args.capacity as u64 {
-        std::thread::sleep(Duration::from_millis(1));
-    }
+    held(args.capacity as u64, 120)?;
     let restart = started.elapsed().as_secs_f64();
     let mut busy = Vec::new();
     let started = Instant::now();
@@ -282,8 +297,8 @@ fn measure(args: &BenchArgs, prefix: &str, dir: &std::path::Path) -> Result<()> 
     let stack_mb = (args.capacity * STACK_BYTES) as f64 / 1e6;
     let rows = json!({
         "capacity": args.capacity,
-        "ingest_goal_states_per_s": args.capacity as f64 / ingest,
-        "ingest_mb_per_s": stack_mb / ingest,
+        "ingest_goal_states_per_s": ingest_per_s,
+        "ingest_mb_per_s": ingest_mb_per_s,
         "batch": args.batch,
         "round_trip_ms": {"p50": percentile(&times, 0.5), "p99": percentile(&times, 0.99),
                           "max": percentile(&times, 1.0), "mean": mean},
@@ -335,13 +350,11 @@ fn measure(args: &BenchArgs, prefix: &str, dir: &std::path::Path) -> Result<()> 
     println!("{:<44} {:>12}", "measure", "value");
     println!(
         "{:<44} {:>12.0}",
-        "goal-state ingest (goal states/s)",
-        args.capacity as f64 / ingest
+        "goal-state ingest (goal states/s)", ingest_per_s
     );
     println!(
         "{:<44} {:>12.0}",
-        "goal-state ingest (MB/s)",
-        stack_mb / ingest
+        "goal-state ingest (MB/s)", ingest_mb_per_s
     );
     for (name, p) in [("p50", 0.5), ("p99", 0.99), ("max", 1.0)] {
         println!(

@@ -1,6 +1,7 @@
 //! The learner as a real process: rollouts published from this test over iceoryx2 (as actors
 //! would), its weights read back (as actors would) and compared with its checkpoints.
 
+use std::ops::Range;
 use std::path::Path;
 use std::time::Duration;
 
@@ -85,6 +86,17 @@ impl Actor {
         sample.send().unwrap();
     }
 
+    /// Sends episodes `episodes` while the learner's weights are at `version`, one update each.
+    /// The first goes alone and is waited for: until the learner's subscriber has connected to
+    /// this publisher, iceoryx2 drops what does not fit its one-slot buffer instead of waiting.
+    fn send_episodes(&self, episodes: Range<u64>, version: u64) {
+        self.send(PROTOCOL_VERSION, episodes.start);
+        self.weights_at_least(version + 1);
+        for episode in episodes.start + 1..episodes.end {
+            self.send(PROTOCOL_VERSION, episode);
+        }
+    }
+
     /// The newest weights once their version is at least `version`.
     fn weights_at_least(&self, version: u64) -> (WeightsHeader, Vec<f32>) {
         let mut last: Option<(WeightsHeader, Vec<f32>)> = None;
@@ -154,9 +166,7 @@ fn the_learner_trains_on_rollouts_publishes_what_it_holds_and_resumes() {
             .contains("from run 0000000000000bad arrived in run 0000000000000000")
             .then_some(())
     });
-    for episode in 0..6 {
-        actor.send(PROTOCOL_VERSION, episode);
-    }
+    actor.send_episodes(0..6, 1);
     // One optimizer step per episode: version 1 + 6. The weights are read while the learner
     // runs (a publisher that has exited takes its shared memory with it).
     let (last, weights) = actor.weights_at_least(7);
@@ -213,9 +223,7 @@ fn the_learner_trains_on_rollouts_publishes_what_it_holds_and_resumes() {
     let (header, again) = actor.weights_at_least(7);
     assert_eq!((header.weights_version, header.learner_updates), (7, 6));
     assert_eq!(again, saved);
-    for episode in 6..9 {
-        actor.send(PROTOCOL_VERSION, episode);
-    }
+    actor.send_episodes(6..9, 7);
     assert!(resumed.wait_timeout(LONG).expect("stops at 9").success());
     assert_eq!(checkpoint_weights(&checkpoint_path(&dir, 9)).1.updates, 9);
     let csv = std::fs::read_to_string(dir.join("learner.csv")).unwrap();
@@ -244,9 +252,7 @@ fn two_gradient_workers_step_once_per_episode_and_resume() {
     let mut learner = Process::start("learner", &args, &scratch.path().join("learner.log"));
     let actor = Actor::open(&prefix);
     actor.weights_at_least(1);
-    for episode in 0..8 {
-        actor.send(PROTOCOL_VERSION, episode);
-    }
+    actor.send_episodes(0..8, 1);
     let (last, weights) = actor.weights_at_least(9);
     assert_eq!((last.weights_version, last.learner_updates), (9, 8));
     assert!(learner.wait_timeout(LONG).expect("stops at 8").success());
@@ -272,9 +278,7 @@ fn two_gradient_workers_step_once_per_episode_and_resume() {
     let mut resumed = Process::start("learner", &args, &scratch.path().join("resumed.log"));
     let (header, again) = actor.weights_at_least(9);
     assert_eq!((header.weights_version, again), (9, saved));
-    for episode in 8..11 {
-        actor.send(PROTOCOL_VERSION, episode);
-    }
+    actor.send_episodes(8..11, 9);
     assert!(resumed.wait_timeout(LONG).expect("stops at 11").success());
     assert_eq!(checkpoint_weights(&checkpoint_path(&dir, 11)).1.updates, 11);
     drop(actor);
@@ -304,9 +308,7 @@ fn the_authors_gradients_are_recorded_checkpointed_and_kept_on_resume() {
     let mut learner = Process::start("learner", &args, &scratch.path().join("learner.log"));
     let actor = Actor::open(&prefix);
     actor.weights_at_least(1);
-    for episode in 0..4 {
-        actor.send(PROTOCOL_VERSION, episode);
-    }
+    actor.send_episodes(0..4, 1);
     actor.weights_at_least(5);
     assert!(learner.wait_timeout(LONG).expect("stops at 4").success());
     let log = learner.log();
@@ -360,9 +362,7 @@ fn the_authors_gradients_are_recorded_checkpointed_and_kept_on_resume() {
     args.push("--resume");
     let mut resumed = Process::start("learner", &args, &scratch.path().join("resumed.log"));
     actor.weights_at_least(5);
-    for episode in 4..6 {
-        actor.send(PROTOCOL_VERSION, episode);
-    }
+    actor.send_episodes(4..6, 5);
     assert!(resumed.wait_timeout(LONG).expect("stops at 6").success());
     assert_eq!(checkpoint_weights(&checkpoint_path(&dir, 6)).1.updates, 6);
     drop(actor);
@@ -384,9 +384,7 @@ fn after_kill_9_the_learner_resumes_from_its_last_checkpoint() {
     );
     let actor = Actor::open(&prefix);
     actor.weights_at_least(1);
-    for episode in 0..4 {
-        actor.send(PROTOCOL_VERSION, episode);
-    }
+    actor.send_episodes(0..4, 1);
     actor.weights_at_least(5);
     assert!(!learner.signal_and_wait(libc::SIGKILL).success());
     // Checkpoints every 3 updates: the one of update 3 survives, update 4 is lost.
@@ -428,9 +426,7 @@ fn a_damaged_newest_checkpoint_is_refused_and_resume_falls_back() {
     );
     let actor = Actor::open(&prefix);
     actor.weights_at_least(1);
-    for episode in 0..6 {
-        actor.send(PROTOCOL_VERSION, episode);
-    }
+    actor.send_episodes(0..6, 1);
     // Read the last weights, so the next ones come from the resumed learner.
     assert_eq!(actor.weights_at_least(7).0.learner_updates, 6);
     assert!(learner.wait_timeout(LONG).expect("stops at 6").success());

@@ -78,6 +78,18 @@ impl Actor {
             .unwrap();
     }
 
+    /// Sends goal states `0..n` of this run, label `episode / 20`, as fast as they go. The
+    /// first goes alone and is waited for: until the daemon's subscriber has connected to this
+    /// publisher, iceoryx2 drops what does not fit its 16-slot buffer instead of waiting.
+    fn send_goals(&self, n: u64) {
+        let before = self.distribution(|_| true).goal_states;
+        self.send_goal(PROTOCOL_VERSION, 0, 0);
+        self.distribution(|d| d.goal_states > before);
+        for episode in 1..n {
+            self.send_goal(PROTOCOL_VERSION, (episode / 20) as u32, episode);
+        }
+    }
+
     fn send_result(&self, instruction: u32, outcome: u8) {
         self.results
             .send_copy(EpisodeResult {
@@ -178,9 +190,7 @@ fn the_daemon_serves_its_rules_over_iceoryx2_and_comes_back_after_kill_9() {
     );
     assert_eq!(&d.probabilities[..4], &[0.25; 4]);
 
-    for episode in 0..40 {
-        actor.send_goal(PROTOCOL_VERSION, (episode / 20) as u32, episode);
-    }
+    actor.send_goals(40);
     // Warm-up done with (20, 20, 0, 0) stored of capacity 1,000: logits 1/(0.5·60) = 0.033
     // for the stored two and 1/(0.001·60) = 16.7 for the empty two, so A ≈ (0, 0, ½, ½).
     let d = actor.distribution(|d| d.goal_states == 40);
@@ -350,12 +360,7 @@ fn a_restored_daemon_follows_a_learner_that_resumed_behind_its_snapshot() {
     let log = scratch.path().join("daemon.log");
     let daemon = Process::start("storage-daemon", &daemon_args(dir_s, &prefix), &log);
     let actor = Actor::open(&prefix);
-    // The daemon is up (it publishes) before the goal states go: a message sent earlier has
-    // no subscriber to reach.
-    actor.distribution(|_| true);
-    for episode in 0..40 {
-        actor.send_goal(PROTOCOL_VERSION, (episode / 20) as u32, episode);
-    }
+    actor.send_goals(40);
     actor.distribution(|d| d.goal_states == 40);
     let mut learner = DaemonClient::open(&prefix, RUN).unwrap();
     drop(learner.request(80, 7_561, LONG).unwrap().expect("a batch"));
