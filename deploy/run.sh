@@ -21,7 +21,7 @@ for ((i = 0; i < ${#args[@]}; i++)); do
     --bin-dir=*) BIN="${args[i]#--bin-dir=}" ;;
     esac
 done
-extra=(--runs-root "$ROOT/runs")
+extra=(--runs-root "$ROOT/runs" --checkout "$ROOT")
 if [[ -z "$BIN" ]]; then
     "$ROOT/deploy/build.sh" run
     BIN="$ROOT/target/release"

@@ -2,7 +2,9 @@
 //! learner over iceoryx2.
 //!
 //! One process plays `envs` episodes side by side and runs the policy once per step for all of
-//! them (batched inference). Each episode's instruction is drawn from the daemon's querying
+//! them (batched inference), each in a [`World`] of its own: the built-in simulator, or a
+//! ViZDoom game with `--env vizdoom` (an engine that fails, its env process dead, ends the
+//! actor with its error, and the supervisor restarts it as it does a dead actor). Each episode's instruction is drawn from the daemon's querying
 //! distribution. While the daemon says it is warming up, actions are uniformly random and the
 //! episode only feeds the storage (its goal state, if any, and its result); afterwards actions
 //! are sampled from the policy, and the whole episode goes to the learner as one rollout, the
@@ -44,7 +46,8 @@ use rand_pcg::Pcg64Mcg;
 use tracing::{info, warn};
 
 use crate::novelty::{self, EpisodicMemory, NoveltyStats};
-use sim::{Env, seeded_rng, uniform, uniform_index};
+use crate::world::World;
+use sim::{seeded_rng, uniform, uniform_index};
 
 /// What `actor run` is told.
 #[derive(Debug, Clone)]
@@ -70,9 +73,9 @@ pub struct ActOptions {
     pub ngu: bool,
 }
 
-/// One simulator and the episode it is playing.
+/// One world and the episode it is playing.
 struct Slot {
-    env: Env,
+    env: Box<dyn World>,
     instruction: u32,
     behaviour_version: u64,
     random: bool,
@@ -253,8 +256,10 @@ fn wait_for_reader<T: std::fmt::Debug + ZeroCopySend + 'static>(
     Ok(())
 }
 
-/// Runs the actor until SIGINT or SIGTERM.
-pub fn run(options: ActOptions) -> Result<()> {
+/// Runs the actor in `worlds` (one per env, each reseeded here for its stream) until SIGINT
+/// or SIGTERM; `engine` names them for the log.
+pub fn run(options: ActOptions, worlds: Vec<Box<dyn World>>, engine: &str) -> Result<()> {
+    assert_eq!(worlds.len(), options.envs, "one world per env");
     let ports = open_ports(&options.prefix)?;
     let n_targets = options.map.targets().len();
     let device = Device::Cpu;
@@ -276,10 +281,11 @@ pub fn run(options: ActOptions) -> Result<()> {
     let mut weights_version = 0u64;
     let life = options.life << 32;
     let mut rng = seeded_rng(options.seed, 1_000_000 + u64::from(options.actor_id) + life);
-    let mut slots: Vec<Slot> = (0..options.envs)
-        .map(|k| {
+    let mut slots: Vec<Slot> = worlds
+        .into_iter()
+        .enumerate()
+        .map(|(k, mut env)| {
             let stream = u64::from(options.actor_id) * 1_000 + k as u64 + life;
-            let mut env = Env::new(options.map, options.seed);
             env.reseed(options.seed, stream);
             Slot {
                 env,
@@ -304,7 +310,7 @@ pub fn run(options: ActOptions) -> Result<()> {
     let mut since = Instant::now();
     let mut said_waiting = false;
     info!(
-        "actor {} on {} with {} env(s), {} parameters{}",
+        "actor {} on {} with {} env(s) in {engine}, {} parameters{}",
         options.actor_id,
         options.map,
         options.envs,
@@ -401,7 +407,7 @@ pub fn run(options: ActOptions) -> Result<()> {
             } else {
                 draw(&dist.probabilities[..n_targets], &mut rng)
             };
-            slot.env.reset(instruction);
+            slot.env.reset(instruction)?;
             slot.instruction = instruction as u32;
             slot.random = warming;
             slot.behaviour_version = if warming { 0 } else { weights_version };
@@ -469,7 +475,7 @@ pub fn run(options: ActOptions) -> Result<()> {
                 .copy_from_slice(slot.env.observation());
             let result = slot
                 .env
-                .step(Action::from_index(actions[k]).expect("action index in range"));
+                .step(Action::from_index(actions[k]).expect("action index in range"))?;
             slot.rewards[t] = result.reward;
             slot.actions[t] = actions[k] as u8;
             slot.steps += 1;

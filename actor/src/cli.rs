@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
-use clap::{Args, Parser, Subcommand};
+use clap::{Args, Parser, Subcommand, ValueEnum};
 use proto::{Action, FRAME_BYTES, MapName, STACK_BYTES};
 
 use report::summary;
@@ -108,8 +108,9 @@ pub struct EvalArgs {
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..=500))]
     pub batch: Option<u64>,
     /// The engine the episodes are played in: the built-in simulator, or ViZDoom on the map
-    /// exported (the same layouts, by the same rules).
-    #[arg(long, value_enum, default_value = "builtin", conflicts_with_all = ["all", "record", "video"])]
+    /// exported (the same layouts, by the same rules); `--record` and `--all` take the engine
+    /// the run trains in.
+    #[arg(long, value_enum, default_value = "builtin", conflicts_with = "video")]
     pub env: EnvKind,
     #[command(flatten)]
     pub vizdoom: VizdoomArgs,
@@ -144,6 +145,43 @@ impl EvalArgs {
         self.episodes
             .unwrap_or(if self.video.is_some() { 8 } else { 500 })
     }
+}
+
+/// Greedy episodes of `map` in the engine `args` asks for; ViZDoom's games are made at the
+/// first call and kept in `games` for the next.
+fn play_greedy_in(
+    args: &EvalArgs,
+    games: &mut Option<Vec<vizdoom::env::VizdoomEnv>>,
+    policy: &model::Policy,
+    map: MapName,
+) -> Result<eval::Outcomes> {
+    let (episodes, seed, batch) = (args.episodes(), args.seed, args.batch());
+    match args.env {
+        EnvKind::Builtin => eval::play_greedy(policy, map, episodes, seed, batch),
+        EnvKind::Vizdoom => {
+            let games = match games {
+                Some(games) => games,
+                None => games.insert(args.vizdoom.games(map, seed, batch, "eval")?),
+            };
+            eval::play_greedy_watched(policy, map, episodes, seed, games, &mut |_, _, _| {})
+        }
+    }
+}
+
+/// A run's eval.csv holds evaluations in the engine the run trains in, so that its curve is
+/// of one engine: `--record` and `--all` in another are refused.
+fn check_engine_of_run(args: &EvalArgs) -> Result<()> {
+    let trained = proto::manifest::RunManifest::engine_of(&args.run_dir)?;
+    let asked = args.env.to_possible_value().expect("a named engine");
+    if trained != asked.get_name() {
+        anyhow::bail!(
+            "{} trains in {trained}: its eval.csv holds evaluations in that engine only \
+             (add --env {trained}, or leave out --record and --all to score in {} alone)",
+            args.run_dir.display(),
+            asked.get_name()
+        );
+    }
+    Ok(())
 }
 
 /// `actor bench-ipc`.
@@ -220,6 +258,12 @@ pub struct ActArgs {
     /// replaying those of its earlier lives.
     #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u64).range(0..1 << 31))]
     pub life: u64,
+    /// The engine the episodes are played in: the built-in simulator, or ViZDoom on the map
+    /// exported (one ViZDoom game, in an env process of its own, per env).
+    #[arg(long, value_enum, default_value = "builtin")]
+    pub env: EnvKind,
+    #[command(flatten)]
+    pub vizdoom: VizdoomArgs,
 }
 
 fn parse_method(name: &str) -> Result<String, String> {
@@ -386,14 +430,15 @@ pub fn run(cli: Cli) -> Result<()> {
             if !args.run_dir.is_dir() {
                 anyhow::bail!("no run directory {}", args.run_dir.display());
             }
+            check_engine_of_run(&args)?;
             let stop = crate::signals::stop_requested()?;
+            let mut games = None;
             let made = eval::evaluate_all(
                 &args.run_dir,
                 args.episodes(),
-                args.seed,
-                args.batch(),
                 args.watch,
                 &|| stop.load(std::sync::atomic::Ordering::Relaxed),
+                &mut |policy, map| play_greedy_in(&args, &mut games, policy, map),
             )?;
             if args.json {
                 println!("{}", serde_json::to_string(&made)?);
@@ -422,22 +467,10 @@ pub fn run(cli: Cli) -> Result<()> {
                     }
                 }
             } else {
-                let results = match args.env {
-                    EnvKind::Builtin => {
-                        eval::play_greedy(&policy, map, args.episodes(), args.seed, args.batch())?
-                    }
-                    EnvKind::Vizdoom => {
-                        let mut games = args.vizdoom.games(map, args.seed, args.batch(), "eval")?;
-                        eval::play_greedy_watched(
-                            &policy,
-                            map,
-                            args.episodes(),
-                            args.seed,
-                            &mut games,
-                            &mut |_, _, _| {},
-                        )?
-                    }
-                };
+                if args.record {
+                    check_engine_of_run(&args)?;
+                }
+                let results = play_greedy_in(&args, &mut None, &policy, map)?;
                 let values = eval::values_or_warn(&policy, &args.run_dir, map);
                 let evaluation = eval::score(map, &path, updates, &results, &values);
                 if args.record {
@@ -492,16 +525,28 @@ pub fn run(cli: Cli) -> Result<()> {
         }
         Command::Run(args) => {
             proto::ServiceNames::new(&args.prefix)?;
-            acting::run(acting::ActOptions {
-                prefix: args.prefix,
-                map: args.map,
-                actor_id: args.actor_id,
-                envs: args.envs as usize,
-                seed: args.seed,
-                life: args.life,
-                run_id: args.run_id,
-                ngu: proto::methods::uses_ngu(&args.method),
-            })?
+            let envs = args.envs as usize;
+            let worlds = args.env.worlds(
+                &args.vizdoom,
+                args.map,
+                args.seed,
+                envs,
+                &format!("actor-{}-life-{}", args.actor_id, args.life),
+            )?;
+            acting::run(
+                acting::ActOptions {
+                    prefix: args.prefix,
+                    map: args.map,
+                    actor_id: args.actor_id,
+                    envs,
+                    seed: args.seed,
+                    life: args.life,
+                    run_id: args.run_id,
+                    ngu: proto::methods::uses_ngu(&args.method),
+                },
+                worlds,
+                args.env.engine(),
+            )?
         }
         Command::Bench(args) => {
             let report = bench::run(args.map, args.seconds);

@@ -94,15 +94,17 @@ pub fn load_policy(path: &Path) -> Result<(Policy, MapName, u64)> {
     Ok((trained.policy, trained.map, updates))
 }
 
-/// Plays `episodes` greedy episodes of `map` with `policy` in the built-in simulator; returns
-/// (instruction, success) of each, in episode order.
+/// (instruction, success) of each episode played, in episode order.
+pub type Outcomes = Vec<(usize, bool)>;
+
+/// Plays `episodes` greedy episodes of `map` with `policy` in the built-in simulator.
 pub fn play_greedy(
     policy: &Policy,
     map: MapName,
     episodes: u64,
     seed: u64,
     batch: usize,
-) -> Result<Vec<(usize, bool)>> {
+) -> Result<Outcomes> {
     let mut pool: Vec<Env> = (0..batch).map(|_| Env::new(map, seed)).collect();
     play_greedy_watched(policy, map, episodes, seed, &mut pool, &mut |_, _, _| {})
 }
@@ -117,7 +119,7 @@ pub fn play_greedy_watched<W: World>(
     seed: u64,
     pool: &mut [W],
     watch: &mut dyn FnMut(u64, &W, Option<Outcome>),
-) -> Result<Vec<(usize, bool)>> {
+) -> Result<Outcomes> {
     assert!(!pool.is_empty(), "at least one world");
     let device = Device::Cpu;
     let n_targets = map.targets().len();
@@ -376,15 +378,14 @@ pub fn recorded_updates(run_dir: &Path) -> Result<Vec<u64>> {
 
 /// Evaluates, oldest first, every checkpoint of the run that `eval.csv` does not hold yet
 /// (found by the update count in its name, so an evaluated checkpoint is never opened again),
-/// appending each result; with `watch`, keeps looking every 5 s until `stop` says so.
-/// Returns the evaluations made.
+/// `play`ing its `episodes` greedy episodes and appending each result; with `watch`, keeps
+/// looking every 5 s until `stop` says so. Returns the evaluations made.
 pub fn evaluate_all(
     run_dir: &Path,
     episodes: u64,
-    seed: u64,
-    batch: usize,
     watch: bool,
     stop: &dyn Fn() -> bool,
+    play: &mut dyn FnMut(&Policy, MapName) -> Result<Outcomes>,
 ) -> Result<Vec<Evaluation>> {
     let mut made = Vec::new();
     loop {
@@ -397,7 +398,7 @@ pub fn evaluate_all(
                 return Ok(made);
             }
             let (policy, map, updates) = load_policy(&path)?;
-            let results = play_greedy(&policy, map, episodes, seed, batch)?;
+            let results = play(&policy, map)?;
             let values = values_or_warn(&policy, run_dir, map);
             let evaluation = score(map, &path, updates, &results, &values);
             record(run_dir, map, &evaluation)?;

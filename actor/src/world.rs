@@ -68,6 +68,38 @@ pub enum EnvKind {
     Vizdoom,
 }
 
+impl EnvKind {
+    /// The engine's name, for the log.
+    pub fn engine(self) -> &'static str {
+        match self {
+            EnvKind::Builtin => "the built-in simulator",
+            EnvKind::Vizdoom => "ViZDoom",
+        }
+    }
+
+    /// `n` fresh worlds of `map` seeded by `seed` in this engine (ViZDoom's games named after
+    /// `name`).
+    pub fn worlds(
+        self,
+        vizdoom: &VizdoomArgs,
+        map: MapName,
+        seed: u64,
+        n: usize,
+        name: &str,
+    ) -> Result<Vec<Box<dyn World>>> {
+        Ok(match self {
+            EnvKind::Builtin => (0..n)
+                .map(|_| Box::new(sim::Env::new(map, seed)) as Box<dyn World>)
+                .collect(),
+            EnvKind::Vizdoom => vizdoom
+                .games(map, seed, n, name)?
+                .into_iter()
+                .map(|game| Box::new(game) as Box<dyn World>)
+                .collect(),
+        })
+    }
+}
+
 /// Where ViZDoom is, for `--env vizdoom`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct VizdoomArgs {

@@ -70,6 +70,15 @@ pub struct Flags {
     /// 1e-8 on two seeds, see docs/learning-check; a resumed run keeps its own).
     #[arg(long)]
     pub adam_eps: Option<String>,
+    /// The engine the actors play and the evaluator scores in: builtin (default, the built-in
+    /// simulator) or vizdoom (ViZDoom on the map exported, one game per env, from the venv
+    /// `deploy/vizdoom.sh setup` makes; a resumed run keeps its own).
+    #[arg(long)]
+    pub env: Option<String>,
+    /// With --env vizdoom: the venv holding the `vizdoom` package (default: the checkout's
+    /// .vizdoom/venv).
+    #[arg(long)]
+    pub vizdoom_venv: Option<PathBuf>,
     /// Learner updates between checkpoints (default 5000).
     #[arg(long)]
     pub checkpoint_every: Option<u64>,
@@ -103,6 +112,9 @@ pub struct Flags {
     /// Where a run without --run-dir goes (run.sh passes the checkout's runs/).
     #[arg(long, hide = true, default_value = "runs")]
     pub runs_root: PathBuf,
+    /// The checkout, whose .vizdoom/venv is the default --vizdoom-venv (run.sh passes it).
+    #[arg(long, hide = true, default_value = ".")]
+    pub checkout: PathBuf,
     /// Do not start the live page (deploy/dashboard.sh) beside the run.
     #[arg(long)]
     pub no_dashboard: bool,
@@ -180,6 +192,10 @@ pub struct RunConfig {
     pub device: String,
     /// What the learner steps with.
     pub gradients: Gradients,
+    /// The engine: `builtin` or `vizdoom`.
+    pub env: String,
+    /// ViZDoom's venv, absolute, with `--env vizdoom`.
+    pub vizdoom_venv: Option<PathBuf>,
     /// The clip, as the learner takes it (`off` or a number).
     pub max_grad_norm: String,
     /// AMSGrad's epsilon.
@@ -356,6 +372,36 @@ impl RunConfig {
             100_000,
         )?;
         let warmup = keep("warmup", flags.warmup, r.and_then(|m| m.warmup), 1_000)?;
+        let env = keep("env", flags.env, r.map(|m| m.env.clone()), "builtin".into())?;
+        let vizdoom_venv = match env.as_str() {
+            "builtin" if flags.vizdoom_venv.is_some() => {
+                return Err("--vizdoom-venv is for --env vizdoom".to_string());
+            }
+            "builtin" => None,
+            "vizdoom" if flags.listen.is_some() => {
+                return Err(
+                    "--env vizdoom takes no actor hosts yet (--listen): the hosts \
+                            would play in another engine than this one's actors"
+                        .to_string(),
+                );
+            }
+            "vizdoom" => {
+                let venv = flags
+                    .vizdoom_venv
+                    .clone()
+                    .unwrap_or_else(|| flags.checkout.join(".vizdoom/venv"));
+                let venv = std::path::absolute(&venv).map_err(|e| format!("{e}"))?;
+                if !venv.join("bin/python").is_file() {
+                    return Err(format!(
+                        "no ViZDoom venv: {}/bin/python does not exist (make it with \
+                         `deploy/vizdoom.sh setup`, or give --vizdoom-venv)",
+                        venv.display()
+                    ));
+                }
+                Some(venv)
+            }
+            other => return Err(format!("--env takes builtin or vizdoom, not `{other}`")),
+        };
 
         let updates = may_change(
             "updates",
@@ -525,6 +571,8 @@ impl RunConfig {
             gradient_workers,
             device,
             gradients,
+            env,
+            vizdoom_venv,
             max_grad_norm,
             adam_eps,
             checkpoint_every,
@@ -630,7 +678,26 @@ impl RunConfig {
         ]
         .map(str::to_string)
         .to_vec();
-        with_life(args, self.parts_before * LIVES_PER_PART + start)
+        let mut args = with_life(args, self.parts_before * LIVES_PER_PART + start);
+        args.extend(self.engine_args(&format!("actor-{i}")));
+        args
+    }
+
+    /// The engine's flags of an actor or the evaluator: none for the built-in simulator;
+    /// ViZDoom's venv and the run's `vizdoom/<who>` folder for its scenario and its games'
+    /// stderr.
+    fn engine_args(&self, who: &str) -> Vec<String> {
+        match &self.vizdoom_venv {
+            None => Vec::new(),
+            Some(venv) => vec![
+                "--env".to_string(),
+                "vizdoom".to_string(),
+                "--vizdoom-venv".to_string(),
+                venv.display().to_string(),
+                "--vizdoom-dir".to_string(),
+                self.run_dir.join("vizdoom").join(who).display().to_string(),
+            ],
+        }
     }
 
     /// The learner host's bridge's arguments, when the run listens for actor hosts.
@@ -670,6 +737,7 @@ impl RunConfig {
         if watch {
             a.push("--watch".to_string());
         }
+        a.extend(self.engine_args("eval"));
         a
     }
 }
@@ -707,6 +775,7 @@ mod tests {
             gradients: c.gradients.to_string(),
             adam_eps: c.adam_eps,
             device: c.device.clone(),
+            env: c.env.clone(),
             checkpoint_every: Some(c.checkpoint_every),
             capacity: Some(c.capacity),
             warmup: Some(c.warmup),
@@ -913,6 +982,76 @@ mod tests {
         );
         // It trained with one gradient worker, and goes on with one.
         assert_eq!(c.gradient_workers, 1);
+    }
+
+    #[test]
+    fn a_vizdoom_run_passes_its_venv_and_a_folder_of_its_own_to_each_player() {
+        let checkout = std::env::temp_dir().join(format!("lsa-checkout-{}", std::process::id()));
+        let venv = checkout.join(".vizdoom/venv");
+        let at = checkout.to_str().unwrap();
+        let vizdoom = ["--run-dir", "/r", "--env", "vizdoom", "--checkout", at];
+        // No venv yet: one line naming the interpreter that is missing and what makes it.
+        let e = fresh(&vizdoom).unwrap_err();
+        assert_eq!(
+            e,
+            format!(
+                "no ViZDoom venv: {}/bin/python does not exist (make it with \
+                 `deploy/vizdoom.sh setup`, or give --vizdoom-venv)",
+                venv.display()
+            )
+        );
+        std::fs::create_dir_all(venv.join("bin")).unwrap();
+        std::fs::write(venv.join("bin/python"), "").unwrap();
+        let c = fresh(&vizdoom).unwrap();
+        let engine = format!(
+            "--env vizdoom --vizdoom-venv {} --vizdoom-dir /r/vizdoom/",
+            venv.display()
+        );
+        assert!(
+            c.actor_args(1, 3)
+                .join(" ")
+                .ends_with(&format!("--life 3 {engine}actor-1")),
+            "{:?}",
+            c.actor_args(1, 3)
+        );
+        assert!(
+            c.eval_args(true)
+                .join(" ")
+                .ends_with(&format!("{engine}eval"))
+        );
+        assert_eq!(manifest_of(&c).env, "vizdoom");
+        // A resumed run keeps its engine.
+        let m = manifest_of(&c);
+        let resume = |args: &[&str]| {
+            let mut all = vec!["--resume", "--run-dir", "/r", "--checkout", at];
+            all.extend(args);
+            RunConfig::resolve(flags(&all), Some(&m), 2, (1, "now", "fresh"))
+        };
+        assert_eq!(resume(&[]).unwrap().env, "vizdoom");
+        let e = resume(&["--env", "builtin"]).unwrap_err();
+        assert!(e.contains("--env builtin contradicts"), "{e}");
+        std::fs::remove_dir_all(&checkout).unwrap();
+
+        for (args, expect) in [
+            (
+                &["--env", "doom"][..],
+                "--env takes builtin or vizdoom, not `doom`",
+            ),
+            (
+                &["--vizdoom-venv", "v"],
+                "--vizdoom-venv is for --env vizdoom",
+            ),
+            (
+                &["--env", "vizdoom", "--listen", "7447"],
+                "--env vizdoom takes no actor hosts yet",
+            ),
+        ] {
+            let e = fresh(args).unwrap_err();
+            assert!(e.starts_with(expect), "{args:?}: {e}");
+        }
+        // The built-in simulator adds nothing to the players' command lines.
+        let c = fresh(&["--run-dir", "d"]).unwrap();
+        assert_eq!(c.engine_args("eval"), Vec::<String>::new());
     }
 
     #[test]

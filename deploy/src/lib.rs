@@ -202,6 +202,7 @@ pub fn manifest(config: &RunConfig, before: Option<&RunManifest>, cores: usize) 
         gradients: config.gradients.to_string(),
         adam_eps: config.adam_eps,
         device: config.device.clone(),
+        env: config.env.clone(),
         checkpoint_every: Some(config.checkpoint_every),
         capacity: Some(config.capacity),
         warmup: Some(config.warmup),
@@ -572,11 +573,16 @@ pub fn run(config: &RunConfig, stop: &AtomicBool, cores: usize) -> Result<Ending
         _ => {}
     }
     say(&format!(
-        "{} on {}: {} actor(s) × {} env(s) on {cores} cores, budget {} updates{}; prefix {}; {}",
+        "{} on {}: {} actor(s) × {} env(s){} on {cores} cores, budget {} updates{}; prefix {}; {}",
         config.method,
         config.map.as_str(),
         config.actors,
         config.envs,
+        if config.env == "vizdoom" {
+            " in ViZDoom"
+        } else {
+            ""
+        },
         config.updates,
         config
             .wall_clock

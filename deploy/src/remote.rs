@@ -46,6 +46,8 @@ impl ActorHost {
             ("--learner-threads", flags.learner_threads.is_some()),
             ("--gradient-workers", flags.gradient_workers.is_some()),
             ("--device", flags.device.is_some()),
+            ("--env", flags.env.is_some()),
+            ("--vizdoom-venv", flags.vizdoom_venv.is_some()),
             ("--gradients", flags.gradients.is_some()),
             ("--max-grad-norm", flags.max_grad_norm.is_some()),
             ("--adam-eps", flags.adam_eps.is_some()),

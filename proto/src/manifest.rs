@@ -40,6 +40,10 @@ fn cpu() -> String {
     "cpu".to_string()
 }
 
+fn builtin() -> String {
+    "builtin".to_string()
+}
+
 /// Every setting a run was made with, as the supervisor resolved it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RunManifest {
@@ -80,6 +84,10 @@ pub struct RunManifest {
     /// the only device then).
     #[serde(default = "cpu")]
     pub device: String,
+    /// The engine the actors played in: `builtin` or `vizdoom` (manifests from before the
+    /// field: `builtin`, the only one then).
+    #[serde(default = "builtin")]
+    pub env: String,
     /// Learner updates between checkpoints.
     #[serde(default)]
     pub checkpoint_every: Option<u64>,
@@ -159,6 +167,15 @@ pub enum ManifestError {
 }
 
 impl RunManifest {
+    /// The engine the run in `run_dir` trains in: its manifest's, or `builtin` where it has
+    /// none (a learner started by hand).
+    pub fn engine_of(run_dir: &Path) -> Result<String, ManifestError> {
+        if !manifest_path(run_dir).exists() {
+            return Ok(builtin());
+        }
+        Ok(RunManifest::read(run_dir)?.env)
+    }
+
     /// Reads `run_dir/run.json`.
     pub fn read(run_dir: &Path) -> Result<RunManifest, ManifestError> {
         let path = manifest_path(run_dir);
@@ -246,6 +263,7 @@ mod tests {
             gradients: "authors".into(),
             adam_eps: 1e-3,
             device: "cpu".into(),
+            env: "builtin".into(),
             checkpoint_every: Some(10_000),
             capacity: Some(100_000),
             warmup: Some(1_000),
@@ -311,6 +329,10 @@ mod tests {
         );
         assert!(m.parts.is_empty());
         assert_eq!((m.gradients.as_str(), m.adam_eps), ("plain", 1e-8));
+        assert_eq!(
+            m.env, "builtin",
+            "every run before the field trained in the simulator"
+        );
         // Older still: no clip, device or machine recorded; the clip was then always 10.
         let oldest = r#"{"map": "studio-2n2h", "method": "gdan", "actors": 2,
             "envs_per_actor": 1, "updates": 400000, "wall_clock": "100m", "learner_threads": 1,

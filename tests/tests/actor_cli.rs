@@ -265,11 +265,19 @@ fn eval_in_vizdoom_plays_the_built_in_evaluations_episodes_or_says_what_is_missi
         "no ViZDoom venv: /no/venv/bin/python does not exist",
         "no venv",
     );
-    let out = run(
-        "actor",
-        &["eval", "--run-dir", d, "--env", "vizdoom", "--record"],
-    );
-    assert_one_line_error(&out, 2, "--record", "--record in ViZDoom");
+    // A run's eval.csv is of the engine it trains in: this one trained in the simulator.
+    for keep in ["--record", "--all"] {
+        let out = run("actor", &["eval", "--run-dir", d, "--env", "vizdoom", keep]);
+        assert_one_line_error(
+            &out,
+            1,
+            "trains in builtin: its eval.csv holds evaluations in that engine only (add --env \
+             builtin, or leave out --record and --all to score in vizdoom alone)",
+            keep,
+        );
+    }
+    let video = ["eval", "--run-dir", d, "--env", "vizdoom", "--video", d];
+    assert_one_line_error(&run("actor", &video), 2, "--video", "--video in ViZDoom");
 
     let venv = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../.vizdoom/venv");
     if !venv.join("bin/python").is_file() {

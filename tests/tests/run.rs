@@ -254,6 +254,18 @@ fn parent_of(pid: i32) -> Option<i32> {
         .ok()
 }
 
+/// The processes whose parent is `pid`.
+fn children_of(pid: i32) -> Vec<i32> {
+    let Ok(entries) = std::fs::read_dir("/proc") else {
+        return Vec::new();
+    };
+    entries
+        .flatten()
+        .filter_map(|entry| entry.file_name().to_string_lossy().parse::<i32>().ok())
+        .filter(|&p| parent_of(p) == Some(pid))
+        .collect()
+}
+
 /// The processes of the run `prefix` whose binary is `name` (found by `--prefix P` on their
 /// command lines), leaving out children of a process of the same binary: the daemon's forked
 /// snapshot writer has the daemon's command line.
@@ -407,6 +419,60 @@ fn a_killed_actor_is_restarted_and_the_run_goes_on() {
     let after = run.inspect();
     assert!(total_collected(&after) >= before);
     assert_eq!(after["duplicates"], 0, "{after}");
+}
+
+/// `--env vizdoom`, where the venv exists (`deploy/vizdoom.sh setup`): the actors play in
+/// ViZDoom and the evaluator scores there. kill -9 of an actor's env process ends that actor
+/// with the env process's error (not a wait on the pipe the engine could hold), takes the
+/// orphaned engine with it, and the supervisor restarts the actor; the run reaches its budget.
+#[test]
+fn a_run_in_vizdoom_restarts_an_actor_whose_env_process_died() {
+    let venv = Path::new(env!("CARGO_MANIFEST_DIR")).join("../.vizdoom/venv");
+    if !venv.join("bin/python").is_file() {
+        eprintln!(
+            "skipped: no ViZDoom venv at {} (deploy/vizdoom.sh setup)",
+            venv.display()
+        );
+        return;
+    }
+    let v = venv.to_str().unwrap();
+    let vizdoom = ["--env", "vizdoom", "--vizdoom-venv", v];
+    let mut args = vec!["--map", "tiny-2n", "--method", "a3c"];
+    args.extend(vizdoom);
+    let mut run = Background::start("vizdoom-run", "150", &args);
+    wait_for("training to start", LONG, || {
+        (run.updates() > 0).then_some(())
+    });
+    assert!(run.log().contains("3 actor(s) × 1 env(s) in ViZDoom"));
+    let actor = wait_for("an actor", LONG, || pid_of("actor", &run.prefix));
+    let id = flag_of(actor, "--actor-id").unwrap();
+    let script = run.dir.join(format!("vizdoom/actor-{id}/lsa_env.py"));
+    let script = script.to_str().unwrap();
+    let env = wait_for("its env process", LONG, || {
+        children_of(actor)
+            .into_iter()
+            .find(|&p| cmdline(p).iter().any(|w| w == script))
+    });
+    let engine = wait_for("its engine", LONG, || children_of(env).into_iter().next());
+    kill_9(env);
+    run.wait_for_log("the ViZDoom env process");
+    let restarted = wait_for("the restarted actor", LONG, || {
+        pids_of("actor", &run.prefix)
+            .into_iter()
+            .find(|&p| p != actor && flag_of(p, "--actor-id").as_ref() == Some(&id))
+    });
+    assert!(cmdline(restarted).windows(2).any(|w| w == ["--life", "1"]));
+    wait_for("the orphaned engine to end", LONG, || {
+        (!Path::new(&format!("/proc/{engine}")).exists()).then_some(())
+    });
+    run.finishes(150);
+    // Its checkpoints were scored in ViZDoom: the evaluator's games ran in the run's folder.
+    let evaluated: Vec<String> = csv_rows(&run.dir.join("eval.csv"))
+        .into_iter()
+        .map(|row| row[0].clone())
+        .collect();
+    assert_eq!(evaluated, ["50", "100", "150"]);
+    assert!(run.dir.join("vizdoom/eval/eval-0.stderr").is_file());
 }
 
 /// kill -9 of the daemon: restarted from its snapshot, with at least the snapshot's counts.

@@ -15,6 +15,7 @@ A reset starts a new episode, sends the commands, and plays one tic with no butt
 they run. A tic plays one tic holding the button. Anything wrong is one line on stderr and
 exit status 1.
 """
+import os
 import struct
 import sys
 
@@ -28,6 +29,13 @@ def main():
         import vizdoom as vzd
     except ImportError as e:
         sys.exit(f"the vizdoom package is missing from this Python ({sys.executable}): {e}")
+    # The protocol runs on private copies of stdin and stdout, closed on exec (os.dup's), and
+    # fds 0 and 1 become /dev/null and stderr: the engine that game.init() starts as a child
+    # process inherits neither pipe, so if this process dies the actor reads the end of the
+    # pipe instead of waiting on the engine's copy of it.
+    inp, out = os.fdopen(os.dup(0), "rb"), os.fdopen(os.dup(1), "wb")
+    os.dup2(os.open(os.devnull, os.O_RDONLY), 0)
+    os.dup2(2, 1)
     game = vzd.DoomGame()
     game.load_config(sys.argv[1])
     game.set_window_visible(False)
@@ -37,7 +45,6 @@ def main():
         sys.exit(f"{sys.argv[1]}: the scenario must render RGB24 with a depth buffer")
     buttons = [[1, 0, 0], [0, 1, 0], [0, 0, 1]]
     idle = [0, 0, 0]
-    inp, out = sys.stdin.buffer, sys.stdout.buffer
     out.write(b"LSAV" + struct.pack("<HHH", VERSION, width, height))
     out.flush()
     ended = struct.pack("<BdddI", 1, 0.0, 0.0, 0.0, 0) + bytes(width * height * 4)

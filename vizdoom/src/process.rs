@@ -9,6 +9,7 @@
 //! requests and the actor sees every frame it stacks, and decides touches itself.
 
 use std::io::{BufReader, BufWriter, Read, Write};
+use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
 
@@ -113,9 +114,12 @@ impl EnvProcess {
         // must stay one).
         let absolute = |p: &Path| std::path::absolute(p).map_err(spawn_err);
         let (program, script, cfg) = (absolute(python)?, absolute(script)?, absolute(cfg)?);
+        // A process group of its own, which the engine it starts joins, so that dropping it
+        // ends the engine too when the env process died without closing its game.
         let mut child = Command::new(&program)
             .arg(&script)
             .arg(&cfg)
+            .process_group(0)
             .current_dir(cfg.parent().expect("a file's directory"))
             .stdin(Stdio::piped())
             .stdout(Stdio::piped())
@@ -221,15 +225,22 @@ impl EnvProcess {
 
 impl Drop for EnvProcess {
     fn drop(&mut self) {
-        // Ask it to end, then make sure it has.
+        // Ask it to end, then make sure it has, and that nothing of its group is left (an env
+        // process killed from outside leaves its engine behind).
         let _ = self.input.write_all(&[0]).and_then(|()| self.input.flush());
+        let mut ended = false;
         for _ in 0..100 {
             if matches!(self.child.try_wait(), Ok(Some(_))) {
-                return;
+                ended = true;
+                break;
             }
             std::thread::sleep(std::time::Duration::from_millis(10));
         }
-        let _ = self.child.kill();
-        let _ = self.child.wait();
+        // SAFETY: kill(2) on the process group this process started (its id is the child's
+        // pid, not reused while any member of the group lives).
+        unsafe { libc::kill(-(self.child.id() as i32), libc::SIGKILL) };
+        if !ended {
+            let _ = self.child.wait();
+        }
     }
 }
