@@ -439,7 +439,8 @@ fn a_run_in_vizdoom_restarts_an_actor_whose_env_process_died() {
     let vizdoom = ["--env", "vizdoom", "--vizdoom-venv", v];
     let mut args = vec!["--map", "tiny-2n", "--method", "a3c"];
     args.extend(vizdoom);
-    let mut run = Background::start("vizdoom-run", "150", &args);
+    // 400 updates: time enough for the restart to come before the budget does.
+    let mut run = Background::start("vizdoom-run", "400", &args);
     wait_for("training to start", LONG, || {
         (run.updates() > 0).then_some(())
     });
@@ -465,13 +466,14 @@ fn a_run_in_vizdoom_restarts_an_actor_whose_env_process_died() {
     wait_for("the orphaned engine to end", LONG, || {
         (!Path::new(&format!("/proc/{engine}")).exists()).then_some(())
     });
-    run.finishes(150);
+    run.finishes(400);
     // Its checkpoints were scored in ViZDoom: the evaluator's games ran in the run's folder.
     let evaluated: Vec<String> = csv_rows(&run.dir.join("eval.csv"))
         .into_iter()
         .map(|row| row[0].clone())
         .collect();
-    assert_eq!(evaluated, ["50", "100", "150"]);
+    let every_50: Vec<String> = (1..=8).map(|k| (50 * k).to_string()).collect();
+    assert_eq!(evaluated, every_50);
     assert!(run.dir.join("vizdoom/eval/eval-0.stderr").is_file());
 }
 
