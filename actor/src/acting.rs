@@ -4,8 +4,8 @@
 //! One process plays `envs` episodes side by side and runs the policy once per step for all of
 //! them (batched inference), each in a [`World`] of its own: the built-in simulator, or a
 //! ViZDoom game with `--env vizdoom` (an engine that fails, its env process dead, ends the
-//! actor with its error, and the supervisor restarts it as it does a dead actor). Each episode's instruction is drawn from the daemon's querying
-//! distribution. While the daemon says it is warming up, actions are uniformly random and the
+//! actor with its error, and the supervisor restarts it as it does a dead actor). Each
+//! episode's instruction is drawn from the daemon's querying distribution. While the daemon says it is warming up, actions are uniformly random and the
 //! episode only feeds the storage (its goal state, if any, and its result); afterwards actions
 //! are sampled from the policy, and the whole episode goes to the learner as one rollout, the
 //! goal state (the stack acted on at the last step) to the daemon on success, and the result to

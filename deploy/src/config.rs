@@ -192,9 +192,7 @@ pub struct RunConfig {
     pub device: String,
     /// What the learner steps with.
     pub gradients: Gradients,
-    /// The engine: `builtin` or `vizdoom`.
-    pub env: String,
-    /// ViZDoom's venv, absolute, with `--env vizdoom`.
+    /// ViZDoom's venv, absolute, with `--env vizdoom` (none: the built-in simulator).
     pub vizdoom_venv: Option<PathBuf>,
     /// The clip, as the learner takes it (`off` or a number).
     pub max_grad_norm: String,
@@ -571,7 +569,6 @@ impl RunConfig {
             gradient_workers,
             device,
             gradients,
-            env,
             vizdoom_venv,
             max_grad_norm,
             adam_eps,
@@ -683,6 +680,15 @@ impl RunConfig {
         args
     }
 
+    /// The engine, as `--env` and run.json name it: `builtin` or `vizdoom`.
+    pub fn env(&self) -> &'static str {
+        if self.vizdoom_venv.is_some() {
+            "vizdoom"
+        } else {
+            "builtin"
+        }
+    }
+
     /// The engine's flags of an actor or the evaluator: none for the built-in simulator;
     /// ViZDoom's venv and the run's `vizdoom/<who>` folder for its scenario and its games'
     /// stderr.
@@ -775,7 +781,7 @@ mod tests {
             gradients: c.gradients.to_string(),
             adam_eps: c.adam_eps,
             device: c.device.clone(),
-            env: c.env.clone(),
+            env: c.env().to_string(),
             checkpoint_every: Some(c.checkpoint_every),
             capacity: Some(c.capacity),
             warmup: Some(c.warmup),
@@ -1027,7 +1033,7 @@ mod tests {
             all.extend(args);
             RunConfig::resolve(flags(&all), Some(&m), 2, (1, "now", "fresh"))
         };
-        assert_eq!(resume(&[]).unwrap().env, "vizdoom");
+        assert_eq!(resume(&[]).unwrap().env(), "vizdoom");
         let e = resume(&["--env", "builtin"]).unwrap_err();
         assert!(e.contains("--env builtin contradicts"), "{e}");
         std::fs::remove_dir_all(&checkout).unwrap();

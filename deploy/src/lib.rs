@@ -202,7 +202,7 @@ pub fn manifest(config: &RunConfig, before: Option<&RunManifest>, cores: usize) 
         gradients: config.gradients.to_string(),
         adam_eps: config.adam_eps,
         device: config.device.clone(),
-        env: config.env.clone(),
+        env: config.env().to_string(),
         checkpoint_every: Some(config.checkpoint_every),
         capacity: Some(config.capacity),
         warmup: Some(config.warmup),
@@ -578,7 +578,7 @@ pub fn run(config: &RunConfig, stop: &AtomicBool, cores: usize) -> Result<Ending
         config.map.as_str(),
         config.actors,
         config.envs,
-        if config.env == "vizdoom" {
+        if config.vizdoom_venv.is_some() {
             " in ViZDoom"
         } else {
             ""

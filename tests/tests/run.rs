@@ -254,14 +254,21 @@ fn parent_of(pid: i32) -> Option<i32> {
         .ok()
 }
 
-/// The processes whose parent is `pid`.
-fn children_of(pid: i32) -> Vec<i32> {
+/// The ids of the processes alive now.
+fn all_pids() -> Vec<i32> {
     let Ok(entries) = std::fs::read_dir("/proc") else {
         return Vec::new();
     };
     entries
         .flatten()
         .filter_map(|entry| entry.file_name().to_string_lossy().parse::<i32>().ok())
+        .collect()
+}
+
+/// The processes whose parent is `pid`.
+fn children_of(pid: i32) -> Vec<i32> {
+    all_pids()
+        .into_iter()
         .filter(|&p| parent_of(p) == Some(pid))
         .collect()
 }
@@ -276,12 +283,8 @@ fn pids_of(name: &str, prefix: &str) -> Vec<i32> {
             .is_some_and(|w| w.ends_with(&format!("/{name}")))
             && words.iter().any(|w| w == prefix)
     };
-    let Ok(entries) = std::fs::read_dir("/proc") else {
-        return Vec::new();
-    };
-    entries
-        .flatten()
-        .filter_map(|entry| entry.file_name().to_string_lossy().parse::<i32>().ok())
+    all_pids()
+        .into_iter()
         .filter(|&pid| is(&cmdline(pid)) && !parent_of(pid).is_some_and(|p| is(&cmdline(p))))
         .collect()
 }
@@ -523,14 +526,10 @@ fn two_runs_side_by_side_do_not_see_each_other() {
 
 /// The processes whose command line names `word` (a run's prefix or its directory).
 fn processes_naming(word: &str) -> Vec<i32> {
-    std::fs::read_dir("/proc")
-        .map(|d| {
-            d.flatten()
-                .filter_map(|e| e.file_name().to_string_lossy().parse::<i32>().ok())
-                .filter(|&pid| cmdline(pid).iter().any(|w| w == word))
-                .collect()
-        })
-        .unwrap_or_default()
+    all_pids()
+        .into_iter()
+        .filter(|&pid| cmdline(pid).iter().any(|w| w == word))
+        .collect()
 }
 
 /// Ctrl-C in the terminal (SIGINT to run.sh's whole process group) stops the run as

@@ -236,8 +236,9 @@ impl Drop for EnvProcess {
             }
             std::thread::sleep(std::time::Duration::from_millis(10));
         }
-        // SAFETY: kill(2) on the process group this process started (its id is the child's
-        // pid, not reused while any member of the group lives).
+        // SAFETY: kill(2) on the process group this process started, whose id is the child's
+        // pid: the kernel gives that id to no new process while a member of the group (an
+        // orphaned engine) lives; with none left the call finds nothing.
         unsafe { libc::kill(-(self.child.id() as i32), libc::SIGKILL) };
         if !ended {
             let _ = self.child.wait();
