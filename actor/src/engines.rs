@@ -7,8 +7,9 @@
 //! in this order:
 //! - **turn through the still tics**: the step is part of a run of turns that began during the
 //!   first 7 tics, when neither engine moves. Doom counts a held turn's tics from the first
-//!   (`G_BuildTiccmd`'s `turnheld`), so after the still tics it turns fast at once; `sim` counts
-//!   only the tics after them, so it turns slowly for 5 more.
+//!   (`G_BuildTiccmd`'s `turnheld`), so after the still tics it turns fast at once. `sim` counted
+//!   only the tics after them, and turned slowly for 5 more, until it learnt to count them too:
+//!   an episode put here now means the engines count a held turn differently again.
 //! - **wall**: `sim`'s player ends the step touching a wall (Doom slides along walls its own way);
 //! - **other**.
 

@@ -426,14 +426,19 @@ impl Env {
     }
 
     /// One simulator tic; returns the index of the item touched, if any.
+    ///
+    /// The still tics count towards a held turn, as Doom's `turnheld` does (`G_BuildTiccmd`
+    /// builds every tic's command, still or not): a turn held through them turns fast on the
+    /// first tic the player may move.
     fn tic_once(&mut self, action: Action) -> Option<usize> {
         self.tic += 1;
+        let turning = matches!(action, Action::TurnLeft | Action::TurnRight);
+        self.turn_held = if turning { self.turn_held + 1 } else { 0 };
         if self.tic <= self.geometry.freeze_tics {
             return None;
         }
         let thrust = match action {
             Action::TurnLeft | Action::TurnRight => {
-                self.turn_held += 1;
                 let speed = if self.turn_held < SLOW_TURN_TICS {
                     SLOW_TURN
                 } else {
@@ -447,7 +452,6 @@ impl Env {
                 false
             }
             Action::MoveForward => {
-                self.turn_held = 0;
                 let rad = bam_to_degrees(self.angle).to_radians();
                 self.momentum += Vector2::new(rad.cos(), rad.sin()) * RUN_THRUST;
                 true

@@ -102,6 +102,31 @@ fn the_first_seven_tics_are_frozen() {
     assert!((direction - 259.19).abs() < 1e-6, "{direction}");
 }
 
+/// The still tics count towards a held turn, as Doom's `turnheld` does: ViZDoom, turning left
+/// from the reset on, stayed at 259.189° through the 7 still tics and was at 266.221° one tic
+/// later (`docs/vizdoom/README.md`). Step 2 is tics 5-8, so its tic 8 turns fast: 7.03125°.
+/// A turn begun after a forward step 1 has been held 4 tics at tic 8: slow, 1.7578125°; step 3
+/// turns slowly on tic 9 (held 5) and fast on tics 10-12: 1.7578125 + 3 × 7.03125 = 22.8515625°.
+#[test]
+fn a_turn_held_through_the_still_tics_turns_fast_at_once() {
+    let turned = |env: &Env, from: u32| bam_to_degrees(env.heading().wrapping_sub(from));
+    let mut env = Env::new(MapName::Studio, 3);
+    env.reset(0);
+    let start = env.heading();
+    env.step(Action::TurnLeft);
+    assert_eq!(turned(&env, start), 0.0);
+    env.step(Action::TurnLeft);
+    assert_eq!(turned(&env, start), 7.03125);
+
+    env.reset(0);
+    let start = env.heading();
+    env.step(Action::MoveForward);
+    env.step(Action::TurnLeft);
+    assert_eq!(turned(&env, start), 1.7578125);
+    env.step(Action::TurnLeft);
+    assert_eq!(turned(&env, start), 1.7578125 + 22.8515625);
+}
+
 #[test]
 fn touching_the_instructed_target_pays_ten_and_ends_the_episode() {
     let mut env = unfrozen(MapName::Studio2N2H, 0);

@@ -32,17 +32,20 @@ fn the_player_moves_and_turns_as_in_the_simulator() {
     let mut ours = sim::Env::new(map, 3);
     ours.set_rendering(false);
     let (f, l, r) = (Action::MoveForward, Action::TurnLeft, Action::TurnRight);
-    for instruction in 0..2 {
+    // The second episode turns from its first step on, through the 7 still tics, after which
+    // both engines turn fast at once.
+    let episodes = [
+        vec![f, f, f, l, l, l, l, f, f, f, r, r, r, r, r, r, f, f],
+        vec![l, l, l, f, f, f, r, r, f, f, l, f, f],
+    ];
+    for (instruction, actions) in episodes.into_iter().enumerate() {
         doom.reset(instruction).unwrap();
         ours.reset(instruction);
         for (a, b) in doom.items().iter().zip(ours.items()) {
             assert_eq!((a.pos, a.spec), (b.pos, b.spec), "the same layout");
         }
         let mut path = 0.0;
-        for (step, action) in [f, f, f, l, l, l, l, f, f, f, r, r, r, r, r, r, f, f]
-            .into_iter()
-            .enumerate()
-        {
+        for (step, action) in actions.into_iter().enumerate() {
             let before = ours.position();
             let (a, b) = (doom.step(action).unwrap(), ours.step(action));
             let (p, q) = (doom.position(), ours.position());
