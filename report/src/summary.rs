@@ -63,6 +63,22 @@ pub struct RunInfo {
     /// The commits the run's parts ran, first part first, as short hashes (none recorded by
     /// the bash launcher's runs).
     pub commits: Vec<String>,
+    /// What the learner stepped with, its clip and AMSGrad's epsilon (`run.json`).
+    pub gradients: Option<GradientSettings>,
+    /// The engine the actors played in, `builtin` or `vizdoom`.
+    pub engine: Option<String>,
+}
+
+/// A run's gradient settings, the ones `deploy/run.sh` takes as `--gradients`,
+/// `--max-grad-norm` and `--adam-eps`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GradientSettings {
+    /// `plain` or `authors`.
+    pub kind: String,
+    /// The clip's global norm, or `off`.
+    pub max_grad_norm: String,
+    /// AMSGrad's epsilon.
+    pub adam_eps: f64,
 }
 
 impl RunInfo {
@@ -97,6 +113,12 @@ impl RunInfo {
             resumed: run.resumed,
             learner_threads: Some(run.learner_threads),
             commits,
+            gradients: Some(GradientSettings {
+                kind: run.gradients.clone(),
+                max_grad_norm: run.max_grad_norm.clone(),
+                adam_eps: run.adam_eps,
+            }),
+            engine: Some(run.env.clone()),
         }
     }
 }
@@ -557,7 +579,13 @@ pub fn paper_tables(by_map: &BTreeMap<String, Vec<MethodSummary>>) -> String {
          ours at the budget given beside it). \"updates\" is what a method's mean curve needs \
          to reach the table's baseline's best rate. SEI is printed as the paper's tables \
          print it, 100 · n_baseline / n_method (for example 1.96 M / 0.4 M = 490 %), the \
-         inverse of SPEC §6's n_A / n_B used in the tables above.\n",
+         inverse of SPEC §6's n_A / n_B used in the tables above.\n\n\
+         Besides the budget, two settings may differ from the paper's; the last table gives \
+         them per run. The gradients: the paper's code adds each worker's gradient to one of 20 \
+         running sums, never zeroed, and steps with that sum clipped at 10 (`authors`); \
+         `plain` steps with each episode's own gradient (docs/learning-check compares the \
+         two). The engine: the paper's is ViZDoom; `builtin` is this project's simulator, \
+         calibrated against it (docs/learning-check/simulators.md, docs/vizdoom).\n",
     );
     for table in crate::paper::TABLES {
         md += &format!("\n### Table {}: {}\n", table.number, table.caption);
@@ -617,8 +645,8 @@ pub fn paper_tables(by_map: &BTreeMap<String, Vec<MethodSummary>>) -> String {
 pub fn provenance(runs: &[&RunCurve], shown: &dyn Fn(&Path) -> String) -> String {
     let mut md = String::from(
         "\n## How these numbers were made\n\n\
-         | run | method | seed | budget | reached | training time | actors | learner threads | commit | started (UTC) | machine |\n\
-         |---|---|---|---|---|---|---|---|---|---|---|\n",
+         | run | method | seed | budget | reached | training time | actors | learner threads | gradients | engine | commit | started (UTC) | machine |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in runs {
         let i = &r.info;
@@ -637,7 +665,7 @@ pub fn provenance(runs: &[&RunCurve], shown: &dyn Fn(&Path) -> String) -> String
             }
         );
         md += &format!(
-            "| `{}` | {} | {} | {budget} | {} updates | {} | {} | {} | {} | {} | {} |\n",
+            "| `{}` | {} | {} | {budget} | {} updates | {} | {} | {} | {} | {} | {} | {} | {} |\n",
             shown(&r.dir),
             r.method,
             r.seed,
@@ -646,6 +674,11 @@ pub fn provenance(runs: &[&RunCurve], shown: &dyn Fn(&Path) -> String) -> String
                 .map_or("?".to_string(), |t| format!("{:.1} h", t / 3600.0)),
             i.actors.map_or("?".to_string(), |a| a.to_string()),
             i.learner_threads.map_or("?".to_string(), |t| t.to_string()),
+            i.gradients.as_ref().map_or("?".to_string(), |g| format!(
+                "{}, clip {}, ε {}",
+                g.kind, g.max_grad_norm, g.adam_eps
+            )),
+            i.engine.as_deref().unwrap_or("?"),
             if i.commits.is_empty() {
                 "not recorded".to_string()
             } else {
@@ -674,7 +707,18 @@ pub fn provenance(runs: &[&RunCurve], shown: &dyn Fn(&Path) -> String) -> String
         if let Some(c) = i.checkpoint_every {
             cmd += &format!(" --checkpoint-every {c}");
         }
+        if let (Some(g), false) = (&i.gradients, i.resumed) {
+            cmd += &format!(
+                " --gradients {} --max-grad-norm {} --adam-eps {}",
+                g.kind, g.max_grad_norm, g.adam_eps
+            );
+        }
+        match (&i.engine, i.resumed) {
+            (Some(engine), false) if engine != "builtin" => cmd += &format!(" --env {engine}"),
+            _ => {}
+        }
         if i.resumed {
+            // A resumed run keeps its own gradient settings and engine.
             cmd += &format!(" --run-dir {} --resume", shown(&r.dir));
             md +=
                 "# the last part of a resumed run; the parts before it had budgets of their own\n";
@@ -837,7 +881,7 @@ mod tests {
         assert!(
             md.contains(
                 "| 70000 updates or 52m (its last part, resumed) | 60000 updates | 1.5 h | 4 | 1 \
-                 | 4dbdedc, 5539047+ |"
+                 | ? | ? | 4dbdedc, 5539047+ |"
             ),
             "{md}"
         );
@@ -845,6 +889,44 @@ mod tests {
             md.contains(
                 "deploy/run.sh --map studio-2n2h --method lsa --seed 2 --updates 70000 \
                  --wall-clock 52m --actors 4 --run-dir runs/r --resume\n"
+            ),
+            "{md}"
+        );
+    }
+
+    /// A run's gradient settings and engine are in its row, and its command sets them, so that
+    /// it runs again with them whatever the defaults have become.
+    #[test]
+    fn provenance_gives_the_gradient_settings_and_the_engine() {
+        let run = RunCurve {
+            dir: PathBuf::from("runs/v"),
+            map: "studio".into(),
+            method: "a3c".into(),
+            seed: 1,
+            overall: vec![(20_000.0, 0.5)],
+            hard: Vec::new(),
+            targets: Vec::new(),
+            info: RunInfo {
+                updates_budget: Some(20_000),
+                wall_clock: "none".into(),
+                gradients: Some(GradientSettings {
+                    kind: "authors".into(),
+                    max_grad_norm: "10".into(),
+                    adam_eps: 1e-3,
+                }),
+                engine: Some("vizdoom".into()),
+                ..RunInfo::default()
+            },
+        };
+        let md = provenance(&[&run], &|p: &Path| p.display().to_string());
+        assert!(
+            md.contains("| authors, clip 10, ε 0.001 | vizdoom |"),
+            "{md}"
+        );
+        assert!(
+            md.contains(
+                "deploy/run.sh --map studio --method a3c --seed 1 --updates 20000 \
+                 --gradients authors --max-grad-norm 10 --adam-eps 0.001 --env vizdoom\n"
             ),
             "{md}"
         );
