@@ -5,13 +5,13 @@
 //! them (batched inference), each in a [`World`] of its own: the built-in simulator, or a
 //! ViZDoom game with `--env vizdoom` (an engine that fails, its env process dead, ends the
 //! actor with its error, and the supervisor restarts it as it does a dead actor). Each
-//! episode's instruction is drawn from the daemon's querying distribution. While the daemon says it is warming up, actions are uniformly random and the
-//! episode only feeds the storage (its goal state, if any, and its result); afterwards actions
-//! are sampled from the policy, and the whole episode goes to the learner as one rollout, the
-//! goal state (the stack acted on at the last step) to the daemon on success, and the result to
-//! the daemon always. New weights are taken when an episode starts (with several envs, the
-//! others' running episodes continue under them); each rollout carries the version of the
-//! weights it began with.
+//! episode's instruction is drawn from the daemon's querying distribution. While the daemon
+//! says it is warming up, actions are uniformly random and the episode only feeds the storage
+//! (its goal state, if any, and its result); afterwards actions are sampled from the policy,
+//! and the whole episode goes to the learner as one rollout, the goal state (the stack acted on
+//! at the last step) to the daemon on success, and the result to the daemon always. New weights
+//! are taken when an episode starts (with several envs, the others' running episodes continue
+//! under them); each rollout carries the version of the weights it began with.
 //!
 //! With `--method ngu` the actor also runs NGU's networks (broadcast in the same weights
 //! message, after the policy's): after every step of a policy episode one batched pass gives

@@ -707,21 +707,21 @@ pub fn provenance(runs: &[&RunCurve], shown: &dyn Fn(&Path) -> String) -> String
         if let Some(c) = i.checkpoint_every {
             cmd += &format!(" --checkpoint-every {c}");
         }
-        if let (Some(g), false) = (&i.gradients, i.resumed) {
-            cmd += &format!(
-                " --gradients {} --max-grad-norm {} --adam-eps {}",
-                g.kind, g.max_grad_norm, g.adam_eps
-            );
-        }
-        match (&i.engine, i.resumed) {
-            (Some(engine), false) if engine != "builtin" => cmd += &format!(" --env {engine}"),
-            _ => {}
-        }
         if i.resumed {
             // A resumed run keeps its own gradient settings and engine.
             cmd += &format!(" --run-dir {} --resume", shown(&r.dir));
             md +=
                 "# the last part of a resumed run; the parts before it had budgets of their own\n";
+        } else {
+            if let Some(g) = &i.gradients {
+                cmd += &format!(
+                    " --gradients {} --max-grad-norm {} --adam-eps {}",
+                    g.kind, g.max_grad_norm, g.adam_eps
+                );
+            }
+            if let Some(engine) = i.engine.as_deref().filter(|&e| e != "builtin") {
+                cmd += &format!(" --env {engine}");
+            }
         }
         md += &format!("{cmd}\n");
     }
