@@ -10,7 +10,9 @@
 //!   (`G_BuildTiccmd`'s `turnheld`), so after the still tics it turns fast at once. `sim` counted
 //!   only the tics after them, and turned slowly for 5 more, until it learnt to count them too:
 //!   an episode put here now means the engines count a held turn differently again.
-//! - **wall**: `sim`'s player ends the step touching a wall (Doom slides along walls its own way);
+//! - **wall**: `sim`'s player ends the step within 2 units of a wall. `sim` slides as ZDoom
+//!   does (`sim`'s `motion`), so a parting here is one of what that leaves out: walls Doom
+//!   finds beyond a maze wall's end, or Doom's fixed point;
 //! - **other**.
 
 use anyhow::Result;
@@ -39,7 +41,7 @@ pub struct Comparison {
     pub agreed: u64,
     /// Episodes that parted first on a turn begun during the still tics.
     pub parted_turn_through_start: u64,
-    /// Episodes that parted first where `sim`'s player touched a wall.
+    /// Episodes that parted first where `sim`'s player was within 2 units of a wall.
     pub parted_at_wall: u64,
     /// Episodes that parted first for another reason.
     pub parted_other: u64,
@@ -81,7 +83,7 @@ impl Comparison {
 
 fn at_wall(geometry: &MapGeometry, p: Point2<f64>) -> bool {
     geometry
-        .grown_walls(PLAYER_HALF_WIDTH + 0.5)
+        .grown_walls(PLAYER_HALF_WIDTH + 2.0)
         .any(|r| r.contains_strictly(p))
 }
 

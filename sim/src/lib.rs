@@ -5,12 +5,13 @@
 //! - Actions turn left, turn right or thrust forward, each repeated for 4 tics.
 //! - Motion per tic, Doom's running player as measured in ViZDoom 1.3.2: a forward thrust
 //!   adds 1.5625 units/tic of momentum along the heading; the player moves by its momentum,
-//!   sliding along any wall it meets; then friction multiplies the momentum by 0.90625 (and,
-//!   with no thrust, stops it below 0.0625 units/tic, Doom's `STOPSPEED`). Forward speed thus
-//!   approaches 16.67 units/tic. Turning is 320·2¹⁶ angle units (1.7578°) per tic for the first
-//!   5 tics a turn is held, then 1280·2¹⁶ (7.0313°); the hold counter is shared by both turn
-//!   directions and reset by a forward step. Angles are Doom's 32-bit binary angles, so turns
-//!   are exact.
+//!   sliding along any wall it meets as ZDoom slides (`motion`: it stops 1/32 of the move short
+//!   of the wall and keeps, along it, only the rest of the move); then friction multiplies the
+//!   momentum by 0.90625 (and, with no thrust, stops it below 0.0625 units/tic, Doom's
+//!   `STOPSPEED`). Forward speed thus approaches 16.67 units/tic. Turning is 320·2¹⁶ angle
+//!   units (1.7578°) per tic for the first 5 tics a turn is held, then 1280·2¹⁶ (7.0313°); the
+//!   hold counter is shared by both turn directions and reset by a forward step. Angles are
+//!   Doom's 32-bit binary angles, so turns are exact.
 //! - The player cannot move or turn during the first 7 tics of an episode (ViZDoom's level
 //!   start), so the first agent step does nothing and the second moves for one tic only.
 //! - An item is touched when the player's box (half-width 16) and the item's (half-width 20)
@@ -32,20 +33,23 @@
 //! 200,000 episodes). Normal targets may spawn right next to the start
 //! ([`map::NORMAL_MIN_START_DISTANCE`] = 0) as long as the boxes do not overlap, and hard
 //! targets anywhere ≥ 450 units from it. The measured rates, 1,000,000 episodes,
-//! `actor random --map studio-2n2h --episodes 1000000 --threads 2 --seed 1`:
+//! `actor random --map studio-2n2h --episodes 1000000 --threads 2 --seed 1`, with the turn
+//! counter and the wall slide as Doom's:
 //!
 //! | target | kind | success rate | 95 % CI |
 //! |---|---|---|---|
-//! | Card | normal | 7.417 % | [7.315 %, 7.521 %] |
-//! | Armor | normal | 7.466 % | [7.364 %, 7.569 %] |
-//! | Skull | hard | 0.215 % | [0.197 %, 0.234 %] |
-//! | Bonus | hard | 0.228 % | [0.210 %, 0.247 %] |
+//! | Card | normal | 7.511 % | [7.408 %, 7.615 %] |
+//! | Armor | normal | 7.591 % | [7.488 %, 7.695 %] |
+//! | Skull | hard | 0.216 % | [0.199 %, 0.235 %] |
+//! | Bonus | hard | 0.218 % | [0.200 %, 0.237 %] |
 //!
-//! (seed 2: 7.520 %, 7.479 %, 0.212 %, 0.218 %). The paper's targets are 7–8 % and about
-//! 0.2 %; `tests/calibration.rs` keeps them. `deploy/calibrate.sh` prints all six maps.
+//! (seed 2: 7.623 %, 7.484 %, 0.224 %, 0.219 %; before those two fixes, seed 1: 7.417 %,
+//! 7.466 %, 0.215 %, 0.228 %). The paper's targets are 7–8 % and about 0.2 %;
+//! `tests/calibration.rs` keeps them. `deploy/calibrate.sh` prints all six maps.
 
 pub mod look;
 pub mod map;
+mod motion;
 pub mod pool;
 pub mod render;
 pub mod top_down;
@@ -59,7 +63,7 @@ use rand_core::Rng;
 use rand_pcg::Pcg64Mcg;
 
 use look::Look;
-use map::{MapGeometry, Rect};
+use map::{MapGeometry, Wall};
 use render::{Renderer, Sprite};
 
 /// Half-width of the player's box (Doom's player radius).
@@ -123,25 +127,6 @@ impl StepResult {
     }
 }
 
-/// Where a move by `delta` along `axis` (0: x, 1: y) from `from` ends: at the nearest block
-/// face in the way, or at `from + delta`. `across` is the position on the other axis; a block
-/// is in the way only if `across` lies strictly inside its extent there (touching is free).
-fn sweep(blocks: &[Rect], axis: usize, from: f64, delta: f64, across: f64) -> f64 {
-    let other = 1 - axis;
-    let mut to = from + delta;
-    for r in blocks
-        .iter()
-        .filter(|r| across > r.min[other] && across < r.max[other])
-    {
-        if delta > 0.0 && from <= r.min[axis] && to > r.min[axis] {
-            to = r.min[axis];
-        } else if delta < 0.0 && from >= r.max[axis] && to < r.max[axis] {
-            to = r.max[axis];
-        }
-    }
-    to
-}
-
 fn splitmix64(mut x: u64) -> u64 {
     x = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
     x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
@@ -191,8 +176,8 @@ pub fn touched(items: &[Item], pos: Point2<f64>) -> Option<usize> {
 pub struct Env {
     geometry: MapGeometry,
     renderer: Renderer,
-    /// The walls grown by the player's half-width: the player's centre may not enter them.
-    player_blocks: Vec<Rect>,
+    /// What the player collides with ([`MapGeometry::solid_walls`]).
+    solid_walls: Vec<Wall>,
     rng: Pcg64Mcg,
     render: bool,
     random_heading: bool,
@@ -214,11 +199,11 @@ impl Env {
     pub fn new(map: MapName, seed: u64) -> Env {
         let geometry = MapGeometry::new(map);
         let renderer = Renderer::new(&geometry);
-        let player_blocks = geometry.grown_walls(PLAYER_HALF_WIDTH).collect();
+        let solid_walls = geometry.solid_walls();
         let pos = geometry.start;
         Env {
             renderer,
-            player_blocks,
+            solid_walls,
             rng: seeded_rng(seed, 0),
             render: true,
             random_heading: false,
@@ -457,29 +442,13 @@ impl Env {
                 true
             }
         };
-        self.slide_move();
+        motion::xy_move(&self.solid_walls, &mut self.pos, &mut self.momentum);
         if !thrust && self.momentum.x.abs() < STOP_SPEED && self.momentum.y.abs() < STOP_SPEED {
             self.momentum = Vector2::zeros();
         } else {
             self.momentum *= FRICTION;
         }
         touched(&self.items, self.pos)
-    }
-
-    /// Moves by the momentum, one axis at a time: a wall in the way stops that axis at the wall
-    /// and cancels its momentum, and the other axis slides on (Doom's wall sliding, which for
-    /// axis-aligned walls keeps exactly the momentum along the wall).
-    fn slide_move(&mut self) {
-        let (px, py) = (self.pos.x, self.pos.y);
-        let nx = sweep(&self.player_blocks, 0, px, self.momentum.x, py);
-        if nx != px + self.momentum.x {
-            self.momentum.x = 0.0;
-        }
-        let ny = sweep(&self.player_blocks, 1, py, self.momentum.y, nx);
-        if ny != py + self.momentum.y {
-            self.momentum.y = 0.0;
-        }
-        self.pos = Point2::new(nx, ny);
     }
 
     /// The renderer's view of the items, rebuilt whenever they are placed (items never move

@@ -90,6 +90,11 @@ pub struct MapGeometry {
     pub normal_wall_margin: f64,
 }
 
+/// Half the thickness of the maze's walls as solids. Doom's walls bound sectors, so the ViZDoom
+/// export builds each of our zero-thickness maze walls as a block this far either side of its
+/// line, and the player collides with that block in both engines
+/// ([`MapGeometry::solid_walls`]); the renderer and the spawn rules keep the line.
+pub const INNER_WALL_HALF_THICKNESS: f64 = 1.0;
 /// Floor to ceiling, in map units (the V1 room).
 pub const CEILING_HEIGHT: f64 = 128.0;
 /// The V1 map's start heading, degrees.
@@ -165,5 +170,30 @@ impl MapGeometry {
             min: Point2::new(w.a.x - half_width, w.a.y - half_width),
             max: Point2::new(w.b.x + half_width, w.b.y + half_width),
         })
+    }
+
+    /// The maze walls' blocks, [`INNER_WALL_HALF_THICKNESS`] either side of their lines.
+    pub fn inner_blocks(&self) -> impl Iterator<Item = Rect> + '_ {
+        let t = INNER_WALL_HALF_THICKNESS;
+        self.walls.iter().filter(|w| !w.outer).map(move |w| Rect {
+            min: Point2::new(w.a.x - t, w.a.y - t),
+            max: Point2::new(w.b.x + t, w.b.y + t),
+        })
+    }
+
+    /// The walls the player's box collides with: the room's, and the four sides of each maze
+    /// wall's block.
+    pub fn solid_walls(&self) -> Vec<Wall> {
+        let mut solid: Vec<Wall> = self.walls.iter().filter(|w| w.outer).copied().collect();
+        for b in self.inner_blocks() {
+            let (lo, hi) = (b.min, b.max);
+            solid.extend([
+                Wall::new(lo.x, lo.y, hi.x, lo.y, false),
+                Wall::new(hi.x, lo.y, hi.x, hi.y, false),
+                Wall::new(lo.x, hi.y, hi.x, hi.y, false),
+                Wall::new(lo.x, lo.y, lo.x, hi.y, false),
+            ]);
+        }
+        solid
     }
 }

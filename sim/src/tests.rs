@@ -1,6 +1,7 @@
 //! Tests of the simulator's rules, each against values worked by hand or a rule of SPEC §3.
 
 use super::*;
+use map::Rect;
 use proto::{OBS_WIDTH, PLANE_BYTES};
 
 const EAST: u32 = 0;
@@ -212,27 +213,38 @@ fn running_out_of_time_costs_a_tenth_after_exactly_t_steps() {
     }
 }
 
-/// Running into the east wall stops the player's box at the wall (centre at 816 − 16) and
-/// cancels the momentum into it; running diagonally into it slides along it.
+/// Running into the east wall stops the player's box short of it and cancels the momentum
+/// into it. Pressed on, each tic's thrust of 1.5625 meets the wall at the fraction left by the
+/// last (`motion`), so the box settles 1.5625/32 = 0.048828125 short of the wall, as ViZDoom's
+/// player does (`docs/vizdoom/README.md`: 0.048). Running diagonally into it slides along it.
 #[test]
 fn walls_stop_and_slide() {
+    let pressed = 816.0 - PLAYER_HALF_WIDTH - RUN_THRUST / 32.0;
     let mut env = open_studio(EAST);
     for _ in 0..15 {
         env.step(Action::MoveForward);
     }
-    assert_eq!(env.position().x, 816.0 - PLAYER_HALF_WIDTH);
+    assert!(
+        (env.position().x - pressed).abs() < 1e-9,
+        "{}",
+        env.position()
+    );
+    assert_eq!(env.position().y, 420.0);
     assert_eq!(env.momentum().x, 0.0);
 
     let mut env = open_studio(degrees_to_bam(30.0));
     let mut last_y = env.position().y;
+    let mut slid = 0;
     for _ in 0..12 {
         env.step(Action::MoveForward);
-        if env.position().x == 816.0 - PLAYER_HALF_WIDTH {
+        if env.position().x > 816.0 - PLAYER_HALF_WIDTH - 1.0 {
             assert!(env.position().y > last_y, "slides along the wall");
+            slid += 1;
         }
         last_y = env.position().y;
     }
-    assert_eq!(env.position().x, 816.0 - PLAYER_HALF_WIDTH);
+    assert!(slid >= 3, "reached the wall after {} steps only", 12 - slid);
+    assert!(env.position().x < 816.0 - PLAYER_HALF_WIDTH);
 }
 
 /// A random agent on every map, the maze included, never puts its box into a wall.

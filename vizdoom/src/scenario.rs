@@ -5,8 +5,9 @@
 //!
 //! **Geometry.** The room is one sector bounded by its four walls, floor 0 and ceiling
 //! [`sim::map::CEILING_HEIGHT`]. Our maze walls have no thickness; Doom's walls bound sectors,
-//! so each becomes a solid block [`INNER_WALL_HALF_THICKNESS`] either side of its line (the
-//! player's centre stops 17 units from the line, not 16). The blocks' union is traced on the
+//! so each becomes a solid block [`sim::map::INNER_WALL_HALF_THICKNESS`] either side of its
+//! line (the player's centre stops 17 units from the line; `sim`'s player collides with the
+//! same blocks). The blocks' union is traced on the
 //! grid of all their edges and every boundary cell side is a one-sided line facing the room;
 //! collinear runs are merged.
 //!
@@ -38,8 +39,6 @@ use crate::acs;
 use crate::udmf::{self, Linedef, Sector, Sidedef, Thing, Vertex};
 use crate::wad::Wad;
 
-/// Half the thickness given to our zero-thickness maze walls.
-pub const INNER_WALL_HALF_THICKNESS: f64 = 1.0;
 /// The map's name inside the WAD.
 pub const MAP_LUMP: &str = "MAP01";
 /// The script that turns the player: one argument, the angle in 1/65536 of a turn.
@@ -395,16 +394,7 @@ pub struct Edge {
 /// The boundary of the room's floor: the room's rectangle less the maze walls' blocks, traced
 /// on the grid of every block's edges, collinear runs merged.
 pub fn room_boundary(geometry: &MapGeometry) -> Vec<Edge> {
-    let t = INNER_WALL_HALF_THICKNESS;
-    let blocks: Vec<sim::map::Rect> = geometry
-        .walls
-        .iter()
-        .filter(|w| !w.outer)
-        .map(|w| sim::map::Rect {
-            min: Point2::new(w.a.x - t, w.a.y - t),
-            max: Point2::new(w.b.x + t, w.b.y + t),
-        })
-        .collect();
+    let blocks: Vec<sim::map::Rect> = geometry.inner_blocks().collect();
     let room = geometry.room;
     let mut xs = vec![room.min.x, room.max.x];
     let mut ys = vec![room.min.y, room.max.y];

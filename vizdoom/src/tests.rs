@@ -74,7 +74,7 @@ fn inside(lines: &[(Point2<f64>, Point2<f64>)], p: Point2<f64>) -> bool {
 /// Is `p` on the floor by `sim`'s geometry: inside the room and more than the walls' half
 /// thickness from every maze wall.
 fn floor_by_sim(geometry: &MapGeometry, p: Point2<f64>) -> bool {
-    let t = scenario::INNER_WALL_HALF_THICKNESS;
+    let t = sim::map::INNER_WALL_HALF_THICKNESS;
     geometry.room.contains_strictly(p)
         && geometry
             .walls

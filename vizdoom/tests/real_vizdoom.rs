@@ -3,9 +3,10 @@
 //! without one each test says so on one line and passes.
 //!
 //! The exported map loads, the layout's commands place the targets where `sim` drew them, and
-//! the player moves and turns in ViZDoom as in `sim` (its motion is Doom's, measured). Doom
-//! thrusts along its heading truncated to its 8192-entry sine table (360°/8192 = 0.044°) and
-//! `sim` along the exact heading, so positions part by up to 7.7·10⁻⁴ of the path walked.
+//! the player moves, turns and slides along walls in ViZDoom as in `sim` (its motion is Doom's,
+//! measured and read from the engine's source). Doom thrusts along its heading truncated to its
+//! 8192-entry sine table (360°/8192 = 0.044°) and `sim` along the exact heading, so positions
+//! part by up to 7.7·10⁻⁴ of the path walked.
 
 use std::path::{Path, PathBuf};
 
@@ -71,6 +72,46 @@ fn the_player_moves_and_turns_as_in_the_simulator() {
             }
         }
     }
+    // The third runs from the start's heading into the bottom wall (y = 48) and slides west
+    // along it. Both engines stop the box 1/32 of the thrust into the wall short of it, and take
+    // the same speed from the slide, so each step moves alike: to 7.4·10⁻⁴ of its length in the open, as
+    // above, and to 0.4 % along the wall, where only the thrust's x part moves the player and
+    // Doom's truncated heading changes that part by tan(79.19°)·7.7·10⁻⁴. (Before `sim` slid as
+    // Doom does, its steps along this wall were 12.1–12.5 units against ViZDoom's 4.5–9.2.)
+    doom.reseed(1, 0);
+    ours.reseed(1, 0);
+    doom.reset(0).unwrap();
+    ours.reset(0);
+    let pressed = 48.0 + sim::PLAYER_HALF_WIDTH + sim::RUN_THRUST / 32.0;
+    let (mut p, mut q) = (doom.position(), ours.position());
+    let mut slid = 0;
+    for step in 0..19 {
+        let (a, b) = (doom.step(f).unwrap(), ours.step(f));
+        let (moved_doom, moved_ours) = (doom.position() - p, ours.position() - q);
+        (p, q) = (doom.position(), ours.position());
+        assert!(
+            (moved_doom - moved_ours).norm() < 0.01 + 0.005 * moved_ours.norm(),
+            "step {step}: ViZDoom moved ({:.3}, {:.3}), sim ({:.3}, {:.3})",
+            moved_doom.x,
+            moved_doom.y,
+            moved_ours.x,
+            moved_ours.y
+        );
+        assert_eq!(a, b, "step {step}: the same reward and outcome");
+        if q.y < pressed {
+            assert!(
+                (p.y - q.y).abs() < 1e-3,
+                "step {step}: ViZDoom at y {}, sim {}",
+                p.y,
+                q.y
+            );
+            slid += 1;
+        }
+        if a.done() {
+            break;
+        }
+    }
+    assert!(slid >= 8, "slid along the wall for {slid} steps only");
     // Once the game has ended, its settings file is beside the scenario, not where the test
     // was started.
     drop(doom);
