@@ -12,7 +12,7 @@
 //!   with the part into the wall taken away, is moved at once and becomes the momentum (times
 //!   the number of steps). So a player that runs along a wall while pressing into it loses
 //!   speed every tic it touches: the simulator's first rule kept all the momentum along the
-//!   wall, and slid more than twice as fast as ViZDoom there (`docs/vizdoom/README.md`).
+//!   wall, and slid up to 2.7 times as fast as ViZDoom there (`docs/vizdoom/README.md`).
 //! - **Stairstep.** Where no wall is found, a move to the wall is itself blocked, or the rest
 //!   is blocked again after a second try (a corner), the step is tried along y alone, then
 //!   along x alone, and the momentum is kept.
