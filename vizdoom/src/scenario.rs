@@ -7,9 +7,8 @@
 //! [`sim::map::CEILING_HEIGHT`]. Our maze walls have no thickness; Doom's walls bound sectors,
 //! so each becomes a solid block [`sim::map::INNER_WALL_HALF_THICKNESS`] either side of its
 //! line (the player's centre stops 17 units from the line; `sim`'s player collides with the
-//! same blocks). The blocks' union is traced on the
-//! grid of all their edges and every boundary cell side is a one-sided line facing the room;
-//! collinear runs are merged.
+//! same blocks). The blocks' union is traced on the grid of all their edges and every
+//! boundary cell side is a one-sided line facing the room; collinear runs are merged.
 //!
 //! **Targets.** Every variant of every target class is a thing of its own (a red and a blue
 //! card, …), an actor of our `DECORATE` lump that inherits the Doom item (its sprites and

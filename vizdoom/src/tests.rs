@@ -71,16 +71,10 @@ fn inside(lines: &[(Point2<f64>, Point2<f64>)], p: Point2<f64>) -> bool {
     crossings % 2 == 1
 }
 
-/// Is `p` on the floor by `sim`'s geometry: inside the room and more than the walls' half
-/// thickness from every maze wall.
+/// Is `p` on the floor by `sim`'s geometry: inside the room and outside every maze wall's
+/// block.
 fn floor_by_sim(geometry: &MapGeometry, p: Point2<f64>) -> bool {
-    let t = sim::map::INNER_WALL_HALF_THICKNESS;
-    geometry.room.contains_strictly(p)
-        && geometry
-            .walls
-            .iter()
-            .filter(|w| !w.outer)
-            .all(|w| !(p.x > w.a.x - t && p.x < w.b.x + t && p.y > w.a.y - t && p.y < w.b.y + t))
+    geometry.room.contains_strictly(p) && !geometry.inner_blocks().any(|b| b.contains_strictly(p))
 }
 
 #[test]

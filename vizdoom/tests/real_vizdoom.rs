@@ -73,16 +73,18 @@ fn the_player_moves_and_turns_as_in_the_simulator() {
         }
     }
     // The third runs from the start's heading into the bottom wall (y = 48) and slides west
-    // along it. Both engines stop the box 1/32 of the thrust into the wall short of it, and take
-    // the same speed from the slide, so each step moves alike: to 7.4·10⁻⁴ of its length in the open, as
-    // above, and to 0.4 % along the wall, where only the thrust's x part moves the player and
-    // Doom's truncated heading changes that part by tan(79.19°)·7.7·10⁻⁴. (Before `sim` slid as
-    // Doom does, its steps along this wall were 12.1–12.5 units against ViZDoom's 4.5–9.2.)
+    // along it. Both engines stop the box 1/32 of the thrust into the wall short of it, and
+    // take the same speed from the slide, so each step moves alike: to 7.4·10⁻⁴ of its length
+    // in the open, as above, and to 0.4 % along the wall, where only the thrust's x part moves
+    // the player and Doom's truncated heading changes that part by tan(79.19°)·7.7·10⁻⁴.
+    // (Before `sim` slid as Doom does, its steps along this wall were 12.1–12.5 units against
+    // ViZDoom's 4.5–9.2.)
     doom.reseed(1, 0);
     ours.reseed(1, 0);
     doom.reset(0).unwrap();
     ours.reset(0);
-    let pressed = 48.0 + sim::PLAYER_HALF_WIDTH + sim::RUN_THRUST / 32.0;
+    // Below this y the box is against the wall: it settles 1/32 of the thrust's y part short.
+    let against_wall = 48.0 + sim::PLAYER_HALF_WIDTH + sim::RUN_THRUST / 32.0;
     let (mut p, mut q) = (doom.position(), ours.position());
     let mut slid = 0;
     for step in 0..19 {
@@ -98,7 +100,7 @@ fn the_player_moves_and_turns_as_in_the_simulator() {
             moved_ours.y
         );
         assert_eq!(a, b, "step {step}: the same reward and outcome");
-        if q.y < pressed {
+        if q.y < against_wall {
             assert!(
                 (p.y - q.y).abs() < 1e-3,
                 "step {step}: ViZDoom at y {}, sim {}",
