@@ -378,6 +378,7 @@ pub fn run(cli: Cli) -> Result<()> {
                     let mut games =
                         args.vizdoom
                             .games(args.map, args.seed, args.threads as usize, "random")?;
+                    games.iter_mut().for_each(|g| g.set_looking(false));
                     random_agent::play_in_parallel(&mut games, args.map, args.seed, args.episodes)?
                 }
             };
@@ -394,6 +395,7 @@ pub fn run(cli: Cli) -> Result<()> {
                 .games(args.map, args.seed, 1, "compare")?
                 .pop()
                 .expect("one game");
+            game.set_looking(false);
             let found = engines::compare(
                 &mut game,
                 |g| (g.position(), g.heading_degrees()),

@@ -5,21 +5,23 @@ the other side and the protocol's description). All numbers are little-endian.
 
   hello, once:  b"LSAV", u16 version, u16 width, u16 height
   request:      u8 op, then for op 1 (reset) u32 length and that many bytes of console
-                commands, one per line; for op 2 (tic) u8 button (0 turn left, 1 turn right,
-                2 forward); op 0 ends the process
-  reply:        u8 status (0: a frame follows; 1: the engine ended the episode), f64 x,
-                f64 y, f64 angle (degrees), u32 episode tic, then width*height*3 bytes of RGB
-                and width*height bytes of depth
+                commands, one per line; for ops 2 and 3 (tic) u8 button (0 turn left, 1 turn
+                right, 2 forward); op 0 ends the process
+  reply:        u8 status (0: the episode goes on; 1: the engine ended it), f64 x, f64 y,
+                f64 angle (degrees), u32 episode tic, then, for ops 1 and 2, width*height*3
+                bytes of RGB and width*height bytes of depth
 
 A reset starts a new episode, sends the commands, and plays one tic with no button, in which
-they run. A tic plays one tic holding the button. Anything wrong is one line on stderr and
+they run. A tic plays one tic holding the button; op 3's reply leaves the frame out, for a
+player that does not look (the engine renders the tic all the same: it updates the player's
+position only with the picture). Anything wrong is one line on stderr and
 exit status 1.
 """
 import os
 import struct
 import sys
 
-VERSION = 1
+VERSION = 2
 
 
 def main():
@@ -47,17 +49,22 @@ def main():
     idle = [0, 0, 0]
     out.write(b"LSAV" + struct.pack("<HHH", VERSION, width, height))
     out.flush()
-    ended = struct.pack("<BdddI", 1, 0.0, 0.0, 0.0, 0) + bytes(width * height * 4)
+    ended = struct.pack("<BdddI", 1, 0.0, 0.0, 0.0, 0)
+    blank = bytes(width * height * 4)
+    pose = [vzd.GameVariable.POSITION_X, vzd.GameVariable.POSITION_Y, vzd.GameVariable.ANGLE]
 
-    def reply():
+    def reply(with_frame):
         if game.is_episode_finished():
-            out.write(ended)
-        else:
+            out.write(ended + blank if with_frame else ended)
+        elif with_frame:
             state = game.get_state()
             x, y, angle = state.game_variables[:3]
             out.write(struct.pack("<BdddI", 0, x, y, angle, game.get_episode_time()))
             out.write(state.screen_buffer.tobytes())
             out.write(state.depth_buffer.tobytes())
+        else:
+            x, y, angle = (game.get_game_variable(v) for v in pose)
+            out.write(struct.pack("<BdddI", 0, x, y, angle, game.get_episode_time()))
         out.flush()
 
     while True:
@@ -71,14 +78,14 @@ def main():
             for command in commands.splitlines():
                 game.send_game_command(command)
             game.make_action(idle, 1)
-        elif op[0] == 2:
+        elif op[0] in (2, 3):
             button = inp.read(1)[0]
             if button > 2:
                 sys.exit(f"button {button} is not 0, 1 or 2")
             game.make_action(buttons[button], 1)
         else:
             sys.exit(f"unknown request {op[0]}")
-        reply()
+        reply(op[0] != 3)
     game.close()
 
 

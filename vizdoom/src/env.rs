@@ -84,6 +84,7 @@ pub struct VizdoomEnv {
     frame: Frame,
     resize: Resize,
     observation: Box<[u8]>,
+    looking: bool,
     steps: usize,
 }
 
@@ -111,8 +112,16 @@ impl VizdoomEnv {
             frame: Frame::default(),
             resize: Resize::default(),
             observation: vec![0; STACK_BYTES].into_boxed_slice(),
+            looking: true,
             steps: 0,
         }
+    }
+
+    /// `false`: the steps' tics come without frames (as `sim::Env::set_rendering`), and the
+    /// observation keeps the reset's first frame, for players that act without looking. The
+    /// engine moves the player the same either way.
+    pub fn set_looking(&mut self, looking: bool) {
+        self.looking = looking;
     }
 
     /// Replaces the episode generator (as `sim::Env::reseed`).
@@ -135,7 +144,7 @@ impl VizdoomEnv {
         self.frame.angle
     }
 
-    /// The last tic's frame, as the engine rendered it.
+    /// The last tic's frame, as the engine rendered it (its picture the last looking tic's).
     pub fn frame(&self) -> &Frame {
         &self.frame
     }
@@ -173,12 +182,18 @@ impl VizdoomEnv {
         let mut reward = sim::STEP_REWARD;
         let mut outcome = None;
         for slot in first_slot..TICS_PER_ACTION {
-            self.process.tic(action, &mut self.frame)?;
+            if self.looking {
+                self.process.tic(action, &mut self.frame)?;
+            } else {
+                self.process.blind_tic(action, &mut self.frame)?;
+            }
             self.expect_live()?;
             let pos = self.position();
             let (done, rest) = self.observation.split_at_mut((slot + 1) * FRAME_BYTES);
-            self.resize
-                .frame(&self.frame, &mut done[slot * FRAME_BYTES..]);
+            if self.looking {
+                self.resize
+                    .frame(&self.frame, &mut done[slot * FRAME_BYTES..]);
+            }
             if let Some(index) = sim::touched(self.layout.items(), pos) {
                 if index == self.layout.instruction() {
                     reward += sim::SUCCESS_REWARD;

@@ -6,7 +6,9 @@
 //! One request, one reply: a reset (start an episode, run the layout's console commands in one
 //! tic) or a tic (one tic holding one button), each answered by the player's position and that
 //! tic's 160×120 RGB and depth frame. A tic is ViZDoom's smallest step, so an agent step is four
-//! requests and the actor sees every frame it stacks, and decides touches itself.
+//! requests and the actor sees every frame it stacks, and decides touches itself. A blind tic
+//! is answered by the position alone, for players that do not look (the random agent, the
+//! engines' comparison): it spares the frame's 96 KB through the pipe and its resize.
 
 use std::io::{BufReader, BufWriter, Read, Write};
 use std::os::unix::process::CommandExt;
@@ -21,7 +23,7 @@ pub const SCRIPT: &str = include_str!("../python/lsa_env.py");
 /// The file name it is written out under.
 pub const SCRIPT_NAME: &str = "lsa_env.py";
 /// The protocol's version; the script's `VERSION`.
-pub const PROTOCOL_VERSION: u16 = 1;
+pub const PROTOCOL_VERSION: u16 = 2;
 /// Frame size the scenarios render.
 pub const WIDTH: usize = 160;
 /// Frame height.
@@ -168,6 +170,11 @@ impl EnvProcess {
         self.request(&[2, action as u8], frame)
     }
 
+    /// One tic holding `action`'s button; the pose after it, `frame`'s picture left as it was.
+    pub fn blind_tic(&mut self, action: Action, frame: &mut Frame) -> Result<(), ProcessError> {
+        self.request(&[3, action as u8], frame)
+    }
+
     fn request(&mut self, request: &[u8], frame: &mut Frame) -> Result<(), ProcessError> {
         if self
             .input
@@ -189,6 +196,9 @@ impl EnvProcess {
         frame.y = f64_at(9);
         frame.angle = f64_at(17);
         frame.tic = u32::from_le_bytes(head[25..29].try_into().unwrap());
+        if request[0] == 3 {
+            return Ok(());
+        }
         let (mut rgb, mut depth) = (
             std::mem::take(&mut frame.rgb),
             std::mem::take(&mut frame.depth),

@@ -2,7 +2,7 @@
 
 The player starts at (420, 420) and each forward tic moves it 10 units straight towards the
 first thing the reset's commands placed; a frame's RGB bytes are all the episode's tic, its
-depth bytes 255 minus it. FAKE_MODE=bad-version says hello with version 99; die-at-tic-N
+depth bytes 255 minus it (op 3's blind tic sends none). FAKE_MODE=bad-version says hello with version 99; die-at-tic-N
 writes a line to stderr and exits at tic N; stop-at-tic-N replies "episode ended" from tic N.
 """
 import math
@@ -15,7 +15,7 @@ mode = os.environ.get("FAKE_MODE", "ok")
 out, inp = sys.stdout.buffer, sys.stdin.buffer
 if not os.path.isfile(sys.argv[1]):
     sys.exit(f"no cfg {sys.argv[1]}")
-out.write(b"LSAV" + struct.pack("<HHH", 99 if mode == "bad-version" else 1, W, H))
+out.write(b"LSAV" + struct.pack("<HHH", 99 if mode == "bad-version" else 2, W, H))
 out.flush()
 x = y = 420.0
 goal = None
@@ -43,9 +43,11 @@ while True:
         sys.stderr.write("fake env: dying as asked\n")
         sys.stderr.flush()
         sys.exit(1)
+    frame = op[0] != 3
     if mode == f"stop-at-tic-{tic}":
-        out.write(struct.pack("<BdddI", 1, 0.0, 0.0, 0.0, 0) + bytes(W * H * 4))
+        out.write(struct.pack("<BdddI", 1, 0.0, 0.0, 0.0, 0) + bytes(W * H * 4 * frame))
     else:
         out.write(struct.pack("<BdddI", 0, x, y, 259.19, tic))
-        out.write(bytes([tic % 256]) * (W * H * 3) + bytes([255 - tic % 256]) * (W * H))
+        if frame:
+            out.write(bytes([tic % 256]) * (W * H * 3) + bytes([255 - tic % 256]) * (W * H))
     out.flush()

@@ -106,13 +106,39 @@ fn an_episode_walks_to_its_first_target_and_touches_it_by_our_rule() {
 }
 
 #[test]
+fn a_blind_episode_moves_and_ends_as_a_looking_one_and_keeps_the_first_frame() {
+    let dir = scratch("blind");
+    let map = MapName::Studio2N2H;
+    let play = |looking: bool| {
+        let process = fake(&dir, "ok", map).unwrap();
+        let mut env = VizdoomEnv::with_process(Scenario::new(map), process, 5);
+        env.set_looking(looking);
+        env.reset(0).unwrap();
+        let mut poses = Vec::new();
+        loop {
+            let result = env.step(Action::MoveForward).unwrap();
+            poses.push((env.position(), env.frame().tic));
+            if let Some(outcome) = result.outcome {
+                return (poses, outcome, result.reward, tics_in(env.observation()));
+            }
+        }
+    };
+    let (seen, seen_outcome, seen_reward, _) = play(true);
+    let (blind, blind_outcome, blind_reward, stack) = play(false);
+    assert_eq!(blind, seen);
+    assert_eq!((blind_outcome, blind_reward), (seen_outcome, seen_reward));
+    // No frame came after the reset's (tic 1): the stack still holds it in every slot.
+    assert_eq!(stack, [1, 1, 1, 1]);
+}
+
+#[test]
 fn a_bad_hello_a_dead_process_and_a_short_engine_are_one_line_each() {
     let dir = scratch("bad");
     let map = MapName::Studio;
     let err = fake(&dir, "bad-version", map).err().unwrap();
     assert_eq!(
         err.to_string(),
-        "the ViZDoom env process speaks protocol version 99, this actor 1"
+        "the ViZDoom env process speaks protocol version 99, this actor 2"
     );
 
     let process = fake(&dir, "die-at-tic-3", map).unwrap();

@@ -120,3 +120,37 @@ fn the_player_moves_and_turns_as_in_the_simulator() {
     assert!(setup.dir.join("_vizdoom.ini").is_file());
     assert!(!Path::new("_vizdoom.ini").exists());
 }
+
+#[test]
+fn blind_tics_move_the_player_exactly_as_looking_ones() {
+    let Some(setup) = setup("blind") else { return };
+    let map = MapName::Studio2N2H;
+    let mut seen = VizdoomEnv::new(&setup, map, 4, "seen").unwrap();
+    let mut blind = VizdoomEnv::new(&setup, map, 4, "blind").unwrap();
+    blind.set_looking(false);
+    // Blind tics read the pose with `get_game_variable` instead of the state's copy: the same
+    // doubles, step by step, over three episodes of a fixed mix of actions.
+    let actions = [
+        Action::MoveForward,
+        Action::TurnLeft,
+        Action::MoveForward,
+        Action::TurnRight,
+    ];
+    for instruction in 0..3 {
+        seen.reset(instruction).unwrap();
+        blind.reset(instruction).unwrap();
+        for step in 0..40 {
+            let action = actions[(step * 7 + instruction) % actions.len()];
+            let (a, b) = (seen.step(action).unwrap(), blind.step(action).unwrap());
+            assert_eq!(
+                (seen.position(), seen.heading_degrees(), seen.frame().tic),
+                (blind.position(), blind.heading_degrees(), blind.frame().tic),
+                "episode {instruction}, step {step}"
+            );
+            assert_eq!(a, b, "episode {instruction}, step {step}");
+            if a.done() {
+                break;
+            }
+        }
+    }
+}
