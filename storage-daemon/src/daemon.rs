@@ -173,6 +173,11 @@ pub fn run(options: Options) -> Result<()> {
     let mut was_warming = state.warming_up();
     let mut served = 0u64;
     let mut served_since = 0u64;
+    // A learner sends a request again when it cannot tell that a daemon holds it (one has
+    // just restarted beside the dead one's port), so the same request can arrive twice. The
+    // repeat is answered with the slots drawn the first time: each batch the learner trains
+    // on is drawn, and counted as sampled, once.
+    let mut last_draw: Option<((u64, u64), Vec<u32>)> = None;
 
     let stop = loop {
         if let Err(signal) = node.wait(CYCLE) {
@@ -212,7 +217,14 @@ pub fn run(options: Options) -> Result<()> {
                 );
             }
             let focus = state.focus().map_or(-1, |f| f as i32);
-            let slots = state.draw_batch(ask.batch_size as usize).to_vec();
+            let key = (ask.request_id, ask.learner_updates);
+            if last_draw
+                .as_ref()
+                .is_none_or(|(drawn_for, _)| *drawn_for != key)
+            {
+                last_draw = Some((key, state.draw_batch(ask.batch_size as usize).to_vec()));
+            }
+            let slots = &last_draw.as_ref().expect("drawn above").1;
             let labels: Vec<u32> = slots
                 .iter()
                 .map(|&slot| state.storage().entry(slot as usize).label)

@@ -9,6 +9,7 @@ use proto::episode::EpisodeResult;
 use proto::goal::GoalState;
 use proto::querying::QueryingDistribution;
 use proto::rows::StorageRow;
+use proto::sampling::SamplingRequest;
 use proto::sampling_client::DaemonClient;
 use proto::{PROTOCOL_VERSION, STACK_BYTES, ServiceNames, run_config};
 use tests::{Process, Scratch, assert_one_line_error, run, unique_prefix, wait_for};
@@ -407,6 +408,83 @@ fn a_restored_daemon_follows_a_learner_that_resumed_behind_its_snapshot() {
     assert!(daemon.signal_and_wait(libc::SIGTERM).success());
     drop(actor);
     drop(learner);
+    proto::services::remove_stale_files(&prefix).unwrap();
+}
+
+/// A learner's client sends a request again when it cannot tell that a daemon holds it (after
+/// a restart, beside the dead daemon's port), so one request can reach the daemon twice. Both
+/// get the same stacks, and the storage counts them as sampled once.
+#[test]
+fn a_request_sent_twice_is_drawn_and_counted_once() {
+    let scratch = Scratch::new("daemon-twice");
+    let prefix = unique_prefix("daemon-twice");
+    let dir = scratch.path().join("run");
+    let dir_s = dir.to_str().unwrap();
+    let log = scratch.path().join("daemon.log");
+    let daemon = Process::start("storage-daemon", &daemon_args(dir_s, &prefix), &log);
+    let actor = Actor::open(&prefix);
+    actor.send_goals(40);
+    actor.distribution(|d| d.goal_states == 40);
+
+    let names = ServiceNames::new(&prefix).unwrap();
+    let node = NodeBuilder::new()
+        .config(&run_config(&prefix).unwrap())
+        .create::<ipc::Service>()
+        .unwrap();
+    let client = proto::sampling::open_service(&node, &names)
+        .unwrap()
+        .client_builder()
+        .create()
+        .unwrap();
+    let request = SamplingRequest {
+        version: PROTOCOL_VERSION,
+        batch_size: 30,
+        run_id: RUN,
+        request_id: 9,
+        learner_updates: 10,
+    };
+    // A request sent while the client sees no server reaches none; the first one sent with a
+    // server connected is the one answered.
+    let answer = |request: SamplingRequest| {
+        let pending = wait_for("a sampling server", LONG, || {
+            let pending = client.send_copy(request).unwrap();
+            (pending.number_of_server_connections() > 0).then_some(pending)
+        });
+        let response = wait_for("the daemon's answer", LONG, || pending.receive().unwrap());
+        let n = response.count as usize;
+        (
+            response.labels[..n].to_vec(),
+            response.observations[..n * STACK_BYTES].to_vec(),
+        )
+    };
+    let first = answer(request);
+    let again = answer(request);
+    assert_eq!(first.0.len(), 30);
+    // (Compared whole, not printed: 30 stacks are 847 KB.)
+    assert!(
+        again == first,
+        "the repeat got other stacks than the first time"
+    );
+    // A new request draws anew.
+    let next = answer(SamplingRequest {
+        request_id: 10,
+        ..request
+    });
+    assert_eq!(next.0.len(), 30);
+
+    assert!(daemon.signal_and_wait(libc::SIGTERM).success());
+    let out = run("storage-daemon", &["inspect", dir_s, "--json"]);
+    let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let sampled: u64 = j["targets"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| t["sampled"].as_u64().unwrap())
+        .sum();
+    assert_eq!(sampled, 60, "two batches of 30 drawn");
+    drop(client);
+    drop(node);
+    drop(actor);
     proto::services::remove_stale_files(&prefix).unwrap();
 }
 
