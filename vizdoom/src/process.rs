@@ -4,11 +4,12 @@
 //! checked in the hello the process sends once its game is up.
 //!
 //! One request, one reply: a reset (start an episode, run the layout's console commands in one
-//! tic) or a tic (one tic holding one button), each answered by the player's position and that
-//! tic's 160×120 RGB and depth frame. A tic is ViZDoom's smallest step, so an agent step is four
-//! requests and the actor sees every frame it stacks, and decides touches itself. A blind tic
-//! is answered by the position alone, for players that do not look (the random agent, the
-//! engines' comparison): it spares the frame's 96 KB through the pipe and its resize.
+//! tic) or a tic (one tic holding one button), answered by the player's position and that tic's
+//! 160×120 RGB and depth frame; or a blind tic, answered by the position alone. A tic is
+//! ViZDoom's smallest step, so an agent step is four requests and the actor sees every frame it
+//! stacks, and decides touches itself. Blind tics are for players that do not look (the random
+//! agent, the engines' comparison): they spare the frame's 76.8 KB through the pipe and its
+//! resize.
 
 use std::io::{BufReader, BufWriter, Read, Write};
 use std::os::unix::process::CommandExt;
@@ -24,6 +25,10 @@ pub const SCRIPT: &str = include_str!("../python/lsa_env.py");
 pub const SCRIPT_NAME: &str = "lsa_env.py";
 /// The protocol's version; the script's `VERSION`.
 pub const PROTOCOL_VERSION: u16 = 2;
+/// The requests, by their first byte.
+const OP_RESET: u8 = 1;
+const OP_TIC: u8 = 2;
+const OP_BLIND_TIC: u8 = 3;
 /// Frame size the scenarios render.
 pub const WIDTH: usize = 160;
 /// Frame height.
@@ -58,7 +63,8 @@ fn stderr_tail(stderr: &str) -> String {
 /// One tic's result.
 #[derive(Debug, Clone)]
 pub struct Frame {
-    /// `false` if the engine itself ended the episode (no picture then).
+    /// `false` if the engine itself ended the episode (no picture then). After a blind tic the
+    /// pose is that tic's and the picture the last looking tic's.
     pub live: bool,
     /// The player's x.
     pub x: f64,
@@ -159,7 +165,7 @@ impl EnvProcess {
     /// Starts an episode and runs `commands` in its first tic; the frame after it.
     pub fn reset(&mut self, commands: &[String], frame: &mut Frame) -> Result<(), ProcessError> {
         let text = commands.join("\n");
-        let mut request = vec![1u8];
+        let mut request = vec![OP_RESET];
         request.extend_from_slice(&(text.len() as u32).to_le_bytes());
         request.extend_from_slice(text.as_bytes());
         self.request(&request, frame)
@@ -167,12 +173,12 @@ impl EnvProcess {
 
     /// One tic holding `action`'s button; the frame after it.
     pub fn tic(&mut self, action: Action, frame: &mut Frame) -> Result<(), ProcessError> {
-        self.request(&[2, action as u8], frame)
+        self.request(&[OP_TIC, action as u8], frame)
     }
 
     /// One tic holding `action`'s button; the pose after it, `frame`'s picture left as it was.
     pub fn blind_tic(&mut self, action: Action, frame: &mut Frame) -> Result<(), ProcessError> {
-        self.request(&[3, action as u8], frame)
+        self.request(&[OP_BLIND_TIC, action as u8], frame)
     }
 
     fn request(&mut self, request: &[u8], frame: &mut Frame) -> Result<(), ProcessError> {
@@ -196,7 +202,7 @@ impl EnvProcess {
         frame.y = f64_at(9);
         frame.angle = f64_at(17);
         frame.tic = u32::from_le_bytes(head[25..29].try_into().unwrap());
-        if request[0] == 3 {
+        if request[0] == OP_BLIND_TIC {
             return Ok(());
         }
         let (mut rgb, mut depth) = (
@@ -253,5 +259,18 @@ impl Drop for EnvProcess {
         if !ended {
             let _ = self.child.wait();
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_script_speaks_this_protocol_version() {
+        assert!(
+            SCRIPT.contains(&format!("\nVERSION = {PROTOCOL_VERSION}\n")),
+            "lsa_env.py's VERSION is not {PROTOCOL_VERSION}"
+        );
     }
 }

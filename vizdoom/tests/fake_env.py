@@ -2,8 +2,9 @@
 
 The player starts at (420, 420) and each forward tic moves it 10 units straight towards the
 first thing the reset's commands placed; a frame's RGB bytes are all the episode's tic, its
-depth bytes 255 minus it (op 3's blind tic sends none). FAKE_MODE=bad-version says hello with version 99; die-at-tic-N
-writes a line to stderr and exits at tic N; stop-at-tic-N replies "episode ended" from tic N.
+depth bytes 255 minus it (op 3, the blind tic, sends none). FAKE_MODE=bad-version says hello
+with version 99; die-at-tic-N writes a line to stderr and exits at tic N; stop-at-tic-N replies
+"episode ended" from tic N.
 """
 import math
 import os

@@ -25,16 +25,30 @@ fn fake(
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fake_env.py");
     let python = PathBuf::from("python3");
     let shim = dir.join(format!("fake-{mode}.sh"));
-    std::fs::write(
-        &shim,
-        format!(
-            "#!/bin/sh\nFAKE_MODE={mode} exec {} \"$@\"\n",
-            python.display()
-        ),
-    )
-    .unwrap();
-    make_executable(&shim);
-    EnvProcess::spawn(&shim, &script, &cfg, &dir.join(format!("{mode}.stderr")))
+    if !shim.exists() {
+        std::fs::write(
+            &shim,
+            format!(
+                "#!/bin/sh\nFAKE_MODE={mode} exec {} \"$@\"\n",
+                python.display()
+            ),
+        )
+        .unwrap();
+        make_executable(&shim);
+    }
+    // A child forked by another test's thread while the shim was open for writing holds it
+    // open until that child execs, and exec refuses a file open for writing: try again then.
+    for _ in 0..100 {
+        match EnvProcess::spawn(&shim, &script, &cfg, &dir.join(format!("{mode}.stderr"))) {
+            Err(vizdoom::process::ProcessError::Spawn { source, .. })
+                if source.kind() == std::io::ErrorKind::ExecutableFileBusy =>
+            {
+                std::thread::sleep(std::time::Duration::from_millis(10));
+            }
+            other => return other,
+        }
+    }
+    panic!("{} stayed busy for a second", shim.display());
 }
 
 fn make_executable(path: &Path) {
@@ -159,6 +173,18 @@ fn a_bad_hello_a_dead_process_and_a_short_engine_are_one_line_each() {
             .contains("ended the episode itself after 1 steps"),
         "{err}"
     );
+    // Blind, the engine's end is the pose's 29 bytes alone: the next reset reads its own reply
+    // (tic 1's frame), not the rest of a frame.
+    env.set_looking(false);
+    env.reset(0).unwrap();
+    let err = env.step(Action::TurnLeft).err().unwrap();
+    assert!(
+        err.to_string()
+            .contains("ended the episode itself after 1 steps"),
+        "{err}"
+    );
+    env.reset(0).unwrap();
+    assert_eq!(tics_in(env.observation()), [1, 1, 1, 1]);
 }
 
 #[test]

@@ -139,6 +139,7 @@ fn blind_tics_move_the_player_exactly_as_looking_ones() {
     for instruction in 0..3 {
         seen.reset(instruction).unwrap();
         blind.reset(instruction).unwrap();
+        let (seen_first, blind_first) = (seen.observation().to_vec(), blind.observation().to_vec());
         for step in 0..40 {
             let action = actions[(step * 7 + instruction) % actions.len()];
             let (a, b) = (seen.step(action).unwrap(), blind.step(action).unwrap());
@@ -152,5 +153,8 @@ fn blind_tics_move_the_player_exactly_as_looking_ones() {
                 break;
             }
         }
+        // The looking game's stack moved on from the reset's frame; the blind one's did not.
+        assert!(seen.observation() != &seen_first[..]);
+        assert!(blind.observation() == &blind_first[..]);
     }
 }
