@@ -12,6 +12,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use anyhow::{Context, Result};
+use iceoryx2::identifiers::UniqueClientId;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::server::Server;
 use iceoryx2::port::subscriber::Subscriber;
@@ -36,6 +37,10 @@ const PUBLISH_EVERY: Duration = Duration::from_millis(20);
 const CYCLE: Duration = Duration::from_micros(200);
 /// Goal states and results taken per pass before requests are looked at again.
 const INGEST_PER_PASS: usize = 64;
+
+/// What makes two sampling requests the same one: the client port, the request's id, the
+/// learner's updates and the batch size.
+type DrawKey = (UniqueClientId, u64, u64, u32);
 
 /// Where and how the daemon runs.
 pub struct Options {
@@ -175,9 +180,11 @@ pub fn run(options: Options) -> Result<()> {
     let mut served_since = 0u64;
     // A learner sends a request again when it cannot tell that a daemon holds it (one has
     // just restarted beside the dead one's port), so the same request can arrive twice. The
-    // repeat is answered with the slots drawn the first time: each batch the learner trains
-    // on is drawn, and counted as sampled, once.
-    let mut last_draw: Option<((u64, u64), Vec<u32>)> = None;
+    // repeat (the same client port, id, updates and size) is answered with the slots drawn the
+    // first time, read as the storage holds them then, milliseconds later: each batch the
+    // learner trains on is drawn, and counted as sampled, once. (It is still a batch served.)
+    // A restarted learner has a new port, so its requests draw anew whatever their ids.
+    let mut last_draw: Option<(DrawKey, Vec<u32>)> = None;
 
     let stop = loop {
         if let Err(signal) = node.wait(CYCLE) {
@@ -217,7 +224,12 @@ pub fn run(options: Options) -> Result<()> {
                 );
             }
             let focus = state.focus().map_or(-1, |f| f as i32);
-            let key = (ask.request_id, ask.learner_updates);
+            let key = (
+                request.origin(),
+                ask.request_id,
+                ask.learner_updates,
+                ask.batch_size,
+            );
             if last_draw
                 .as_ref()
                 .is_none_or(|(drawn_for, _)| *drawn_for != key)

@@ -413,7 +413,8 @@ fn a_restored_daemon_follows_a_learner_that_resumed_behind_its_snapshot() {
 
 /// A learner's client sends a request again when it cannot tell that a daemon holds it (after
 /// a restart, beside the dead daemon's port), so one request can reach the daemon twice. Both
-/// get the same stacks, and the storage counts them as sampled once.
+/// get the same stacks, and the storage counts them as sampled once; another client's request
+/// with the same id is another request.
 #[test]
 fn a_request_sent_twice_is_drawn_and_counted_once() {
     let scratch = Scratch::new("daemon-twice");
@@ -431,11 +432,8 @@ fn a_request_sent_twice_is_drawn_and_counted_once() {
         .config(&run_config(&prefix).unwrap())
         .create::<ipc::Service>()
         .unwrap();
-    let client = proto::sampling::open_service(&node, &names)
-        .unwrap()
-        .client_builder()
-        .create()
-        .unwrap();
+    let service = proto::sampling::open_service(&node, &names).unwrap();
+    let client = service.client_builder().create().unwrap();
     let request = SamplingRequest {
         version: PROTOCOL_VERSION,
         batch_size: 30,
@@ -445,7 +443,14 @@ fn a_request_sent_twice_is_drawn_and_counted_once() {
     };
     // A request sent while the client sees no server reaches none; the first one sent with a
     // server connected is the one answered.
-    let answer = |request: SamplingRequest| {
+    type SamplingClient = iceoryx2::port::client::Client<
+        ipc::Service,
+        SamplingRequest,
+        (),
+        proto::sampling::SamplingResponse,
+        (),
+    >;
+    let answer = |client: &SamplingClient, request: SamplingRequest| {
         let pending = wait_for("a sampling server", LONG, || {
             let pending = client.send_copy(request).unwrap();
             (pending.number_of_server_connections() > 0).then_some(pending)
@@ -457,20 +462,26 @@ fn a_request_sent_twice_is_drawn_and_counted_once() {
             response.observations[..n * STACK_BYTES].to_vec(),
         )
     };
-    let first = answer(request);
-    let again = answer(request);
+    let first = answer(&client, request);
+    let again = answer(&client, request);
     assert_eq!(first.0.len(), 30);
     // (Compared whole, not printed: 30 stacks are 847 KB.)
     assert!(
         again == first,
         "the repeat got other stacks than the first time"
     );
-    // A new request draws anew.
-    let next = answer(SamplingRequest {
-        request_id: 10,
-        ..request
-    });
+    // A new request draws anew, and so does the same request from another client (a learner
+    // restarted, whose ids begin again).
+    let next = answer(
+        &client,
+        SamplingRequest {
+            request_id: 10,
+            ..request
+        },
+    );
     assert_eq!(next.0.len(), 30);
+    let other = service.client_builder().create().unwrap();
+    assert_eq!(answer(&other, request).0.len(), 30);
 
     assert!(daemon.signal_and_wait(libc::SIGTERM).success());
     let out = run("storage-daemon", &["inspect", dir_s, "--json"]);
@@ -481,7 +492,8 @@ fn a_request_sent_twice_is_drawn_and_counted_once() {
         .iter()
         .map(|t| t["sampled"].as_u64().unwrap())
         .sum();
-    assert_eq!(sampled, 60, "two batches of 30 drawn");
+    assert_eq!(sampled, 90, "three batches of 30 drawn");
+    drop(other);
     drop(client);
     drop(node);
     drop(actor);
