@@ -348,22 +348,53 @@ fn the_daemon_serves_its_rules_over_iceoryx2_and_comes_back_after_kill_9() {
     proto::services::remove_stale_files(&prefix).unwrap();
 }
 
+/// A fresh run directory of `tag` and an actor of this test on its prefix.
+struct Warm {
+    scratch: Scratch,
+    prefix: String,
+    dir: std::path::PathBuf,
+    actor: Actor,
+}
+
+impl Warm {
+    /// A daemon past its warm-up: fed goal states 0..40 (labels 0 and 1) by the actor.
+    fn start(tag: &str) -> (Warm, Process) {
+        let scratch = Scratch::new(tag);
+        let prefix = unique_prefix(tag);
+        let dir = scratch.path().join("run");
+        let actor = Actor::open(&prefix);
+        let warm = Warm {
+            scratch,
+            prefix,
+            dir,
+            actor,
+        };
+        let daemon = warm.daemon();
+        warm.actor.send_goals(40);
+        warm.actor.distribution(|d| d.goal_states == 40);
+        (warm, daemon)
+    }
+
+    /// Starts a daemon on the run directory (again, once the last one has ended).
+    fn daemon(&self) -> Process {
+        let log = self.scratch.path().join("daemon.log");
+        Process::start(
+            "storage-daemon",
+            &daemon_args(self.dir.to_str().unwrap(), &self.prefix),
+            &log,
+        )
+    }
+}
+
 /// After an unclean stop the learner resumes from a checkpoint older than the daemon's
 /// snapshot: the restored daemon takes the learner's count (5,000, not the snapshot's 7,561),
 /// says how far apart they were, keeps its goal states, and drops the storage.csv rows written
 /// past update 5,000, so the curves do not run backwards.
 #[test]
 fn a_restored_daemon_follows_a_learner_that_resumed_behind_its_snapshot() {
-    let scratch = Scratch::new("daemon-clock");
-    let prefix = unique_prefix("daemon-clock");
-    let dir = scratch.path().join("run");
-    let dir_s = dir.to_str().unwrap();
-    let log = scratch.path().join("daemon.log");
-    let daemon = Process::start("storage-daemon", &daemon_args(dir_s, &prefix), &log);
-    let actor = Actor::open(&prefix);
-    actor.send_goals(40);
-    actor.distribution(|d| d.goal_states == 40);
-    let mut learner = DaemonClient::open(&prefix, RUN).unwrap();
+    let (warm, daemon) = Warm::start("daemon-clock");
+    let (prefix, dir, actor) = (&warm.prefix, &warm.dir, &warm.actor);
+    let mut learner = DaemonClient::open(prefix, RUN).unwrap();
     drop(learner.request(80, 7_561, LONG).unwrap().expect("a batch"));
     let rows =
         || -> Vec<StorageRow> { proto::rows::read(&dir.join("storage.csv")).unwrap_or_default() };
@@ -375,7 +406,7 @@ fn a_restored_daemon_follows_a_learner_that_resumed_behind_its_snapshot() {
     });
     assert!(daemon.signal_and_wait(libc::SIGTERM).success());
 
-    let daemon = Process::start("storage-daemon", &daemon_args(dir_s, &prefix), &log);
+    let daemon = warm.daemon();
     actor.distribution(|d| d.learner_updates == 7_561);
     drop(learner.request(80, 5_000, LONG).unwrap().expect("a batch"));
     wait_for("the daemon's line", LONG, || {
@@ -406,8 +437,9 @@ fn a_restored_daemon_follows_a_learner_that_resumed_behind_its_snapshot() {
         "the updates column runs backwards: {counts:?}"
     );
     assert!(daemon.signal_and_wait(libc::SIGTERM).success());
-    drop(actor);
     drop(learner);
+    let prefix = prefix.clone();
+    drop(warm);
     proto::services::remove_stale_files(&prefix).unwrap();
 }
 
@@ -417,15 +449,8 @@ fn a_restored_daemon_follows_a_learner_that_resumed_behind_its_snapshot() {
 /// with the same id is another request.
 #[test]
 fn a_request_sent_twice_is_drawn_and_counted_once() {
-    let scratch = Scratch::new("daemon-twice");
-    let prefix = unique_prefix("daemon-twice");
-    let dir = scratch.path().join("run");
-    let dir_s = dir.to_str().unwrap();
-    let log = scratch.path().join("daemon.log");
-    let daemon = Process::start("storage-daemon", &daemon_args(dir_s, &prefix), &log);
-    let actor = Actor::open(&prefix);
-    actor.send_goals(40);
-    actor.distribution(|d| d.goal_states == 40);
+    let (warm, daemon) = Warm::start("daemon-twice");
+    let (prefix, dir_s) = (warm.prefix.clone(), warm.dir.to_str().unwrap());
 
     let names = ServiceNames::new(&prefix).unwrap();
     let node = NodeBuilder::new()
@@ -496,7 +521,7 @@ fn a_request_sent_twice_is_drawn_and_counted_once() {
     drop(other);
     drop(client);
     drop(node);
-    drop(actor);
+    drop(warm);
     proto::services::remove_stale_files(&prefix).unwrap();
 }
 

@@ -164,25 +164,20 @@ fn a_bad_hello_a_dead_process_and_a_short_engine_are_one_line_each() {
         "the ViZDoom env process ended instead of replying: fake env: dying as asked"
     );
 
+    // Looking, then blind: blind, the engine's end is the pose's 29 bytes alone, so the next
+    // reset reads its own reply (tic 1's frame), not the rest of a frame.
     let process = fake(&dir, "stop-at-tic-2", map).unwrap();
     let mut env = VizdoomEnv::with_process(Scenario::new(map), process, 1);
-    env.reset(0).unwrap();
-    let err = env.step(Action::TurnLeft).err().unwrap();
-    assert!(
-        err.to_string()
-            .contains("ended the episode itself after 1 steps"),
-        "{err}"
-    );
-    // Blind, the engine's end is the pose's 29 bytes alone: the next reset reads its own reply
-    // (tic 1's frame), not the rest of a frame.
-    env.set_looking(false);
-    env.reset(0).unwrap();
-    let err = env.step(Action::TurnLeft).err().unwrap();
-    assert!(
-        err.to_string()
-            .contains("ended the episode itself after 1 steps"),
-        "{err}"
-    );
+    for looking in [true, false] {
+        env.set_looking(looking);
+        env.reset(0).unwrap();
+        let err = env.step(Action::TurnLeft).err().unwrap();
+        assert!(
+            err.to_string()
+                .contains("ended the episode itself after 1 steps"),
+            "{err}"
+        );
+    }
     env.reset(0).unwrap();
     assert_eq!(tics_in(env.observation()), [1, 1, 1, 1]);
 }
