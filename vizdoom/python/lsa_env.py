@@ -14,8 +14,7 @@ the other side and the protocol's description). All numbers are little-endian.
 A reset starts a new episode, sends the commands, and plays one tic with no button, in which
 they run. A tic plays one tic holding the button; op 3's reply leaves the frame out, for a
 player that does not look (the engine renders the tic all the same: it updates the player's
-position only with the picture). Anything wrong is one line on stderr and
-exit status 1.
+position only with the picture). Anything wrong is one line on stderr and exit status 1.
 """
 import os
 import struct
