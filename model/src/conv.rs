@@ -9,9 +9,7 @@ use candle_core::{DType, Result, Tensor};
 use proto::{OBS_HEIGHT, OBS_WIDTH, STACK_CHANNELS};
 
 use crate::fused::ConvBlockOp;
-
-/// Normalisation epsilon (PyTorch's batch-norm default).
-pub const NORM_EPS: f64 = 1e-5;
+use crate::kernels::NORM_EPS;
 
 /// One conv layer's parameters.
 #[derive(Debug, Clone)]

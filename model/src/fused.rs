@@ -24,11 +24,10 @@ use std::sync::Mutex;
 use candle_core::{CpuStorage, CustomOp2, Layout, Result, Shape, Storage, Tensor};
 use proto::{OBS_HEIGHT, OBS_WIDTH, STACK_BYTES, STACK_CHANNELS};
 
-use crate::conv::NORM_EPS;
 use rayon::prelude::*;
 
 use crate::direct::{self, Conv};
-use crate::kernels::{View, give, matmul, sample_groups, take};
+use crate::kernels::{NORM_EPS, View, give, matmul, sample_groups, take};
 use crate::tensor_ops::f32_slice;
 
 /// One layer's geometry.

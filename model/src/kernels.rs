@@ -1,4 +1,8 @@
-//! Dense kernels shared by the fused CPU ops.
+//! Dense kernels shared by the fused CPU ops, and the normalisation's epsilon the conv block's
+//! stock and fused forms share.
+
+/// The conv block's normalisation epsilon (PyTorch's batch-norm default).
+pub const NORM_EPS: f64 = 1e-5;
 
 /// The batch `0..n` split into one contiguous group of samples per thread candle and gemm
 /// use (each group then runs single-threaded; per-sample normalisation keeps the groups
