@@ -9,10 +9,10 @@ use std::path::Path;
 
 use proto::run_files::{EVAL_CSV, STORAGE_CSV};
 
+use crate::curves::{RunCurve, mean_std_curve};
 use crate::error::ReportError;
 use crate::figures::{Table, column_series, grouped_series};
 use crate::plot::{Chart, Series};
-use crate::summary::{RunCurve, mean_std_curve};
 
 /// Points of a run's curve kept for averaging (the figures are 960 pixels wide).
 const POINTS: usize = 400;
