@@ -40,27 +40,51 @@ pub fn percentile(values: &[f64], q: f64) -> f64 {
 /// from `reps` resamples, seeded by `seed` so a summary is the same every time it is made.
 pub fn iqm_interval(tasks: &[Vec<f64>], reps: usize, seed: u64) -> (f64, (f64, f64)) {
     let all: Vec<f64> = tasks.iter().flatten().copied().collect();
-    let point = iqm(&all);
     let mut rng = Pcg64Mcg::new(u128::from(seed) << 1 | 1);
-    let mut resample = Vec::with_capacity(all.len());
+    let mut sample = Vec::with_capacity(all.len());
     let statistics: Vec<f64> = (0..reps)
         .map(|_| {
-            resample.clear();
+            sample.clear();
             for runs in tasks {
-                for _ in 0..runs.len() {
-                    // The top bits of a 64-bit draw, scaled: unbiased to well below 2^-32 for
-                    // the few runs a task has.
-                    let k = ((rng.next_u64() >> 32) * runs.len() as u64) >> 32;
-                    resample.push(runs[k as usize]);
-                }
+                resample(runs, &mut rng, &mut sample);
             }
-            iqm(&resample)
+            iqm(&sample)
         })
         .collect();
-    (
-        point,
-        (percentile(&statistics, 2.5), percentile(&statistics, 97.5)),
-    )
+    (iqm(&all), interval(&statistics))
+}
+
+/// How much method `a`'s IQM lies above method `b`'s, `iqm(a) − iqm(b)`, and its 95 %
+/// interval from `reps` resamples of each method's runs apart (the methods are the strata, as
+/// rliable's comparisons of two algorithms resample each one's runs).
+pub fn iqm_difference_interval(a: &[f64], b: &[f64], reps: usize, seed: u64) -> (f64, (f64, f64)) {
+    let mut rng = Pcg64Mcg::new(u128::from(seed) << 1 | 1);
+    let (mut sample_a, mut sample_b) = (Vec::with_capacity(a.len()), Vec::with_capacity(b.len()));
+    let statistics: Vec<f64> = (0..reps)
+        .map(|_| {
+            sample_a.clear();
+            sample_b.clear();
+            resample(a, &mut rng, &mut sample_a);
+            resample(b, &mut rng, &mut sample_b);
+            iqm(&sample_a) - iqm(&sample_b)
+        })
+        .collect();
+    (iqm(a) - iqm(b), interval(&statistics))
+}
+
+/// Draws `runs.len()` of `runs` with replacement onto `out`.
+fn resample(runs: &[f64], rng: &mut Pcg64Mcg, out: &mut Vec<f64>) {
+    for _ in 0..runs.len() {
+        // The top bits of a 64-bit draw, scaled: unbiased to well below 2^-32 for the few runs
+        // a task has.
+        let k = ((rng.next_u64() >> 32) * runs.len() as u64) >> 32;
+        out.push(runs[k as usize]);
+    }
+}
+
+/// The percentile interval of bootstrap statistics: their 2.5th and 97.5th percentiles.
+fn interval(statistics: &[f64]) -> (f64, f64) {
+    (percentile(statistics, 2.5), percentile(statistics, 97.5))
 }
 
 #[cfg(test)]
@@ -106,6 +130,27 @@ mod tests {
         assert!(
             0.1 <= lo && lo < point && point < hi && hi <= 0.6,
             "{lo} {hi}"
+        );
+    }
+
+    /// Worked by hand: `a` = {0, 1} resamples to an IQM of 0, ½ or 1 with chances ¼, ½, ¼,
+    /// and `b` = {½} always to ½, so the difference is 0 within [−½, ½]; with `b` = {0, 1} as
+    /// well the difference runs from −1 to 1 (each end with chance 1/16, inside the 2.5 %
+    /// tails); seeds that agree give a point.
+    #[test]
+    fn a_difference_resamples_each_methods_runs_apart() {
+        assert_eq!(
+            iqm_difference_interval(&[0.0, 1.0], &[0.5], 2_000, 1),
+            (0.0, (-0.5, 0.5))
+        );
+        assert_eq!(
+            iqm_difference_interval(&[0.0, 1.0], &[0.0, 1.0], 2_000, 1),
+            (0.0, (-1.0, 1.0))
+        );
+        let (d, (lo, hi)) = iqm_difference_interval(&[0.3; 3], &[0.1; 2], 2_000, 1);
+        assert!(
+            (d - 0.2).abs() < 1e-12 && lo == d && hi == d,
+            "{d} {lo} {hi}"
         );
     }
 }

@@ -35,6 +35,9 @@ pub struct MethodSummary {
     pub best: (f64, f64),
     /// SEI against the baseline (`n_method / n_baseline`), if defined.
     pub sei: Option<f64>,
+    /// How far the final IQM lies above the baseline's, with its interval; `None` for the
+    /// baseline itself or without one.
+    pub against_baseline: Option<Against>,
     /// The mean ± std curve: (updates, mean, std).
     pub curve: Vec<(f64, f64, f64)>,
     /// The IQM curve with its interval: (updates, IQM, lower, upper).
@@ -43,6 +46,16 @@ pub struct MethodSummary {
     pub hard_curve: Vec<(f64, f64, f64)>,
     /// Per target, in instruction order.
     pub targets: Vec<TargetSummary>,
+}
+
+/// A method's final IQM less the baseline's, each with its 95 % bootstrap interval (the two
+/// methods' seeds resampled apart).
+#[derive(Debug, Clone, Serialize)]
+pub struct Against {
+    /// Overall success.
+    pub overall: (f64, (f64, f64)),
+    /// The hard targets' mean success, on maps with hard targets.
+    pub hard: Option<(f64, (f64, f64))>,
 }
 
 /// One target of one method, over its seeds.
@@ -73,18 +86,31 @@ pub fn summarise(runs: &[RunCurve], baseline: &str) -> Vec<MethodSummary> {
             (*m, mean)
         })
         .collect();
+    // Each method's seeds' last evaluations: overall and on the hard targets.
+    let last_evaluations: BTreeMap<&str, (Vec<f64>, Vec<f64>)> = by
+        .iter()
+        .map(|(m, rs)| {
+            let last = |c: &[(f64, f64)]| c.last().map(|p| p.1);
+            let overall = rs.iter().filter_map(|r| last(&r.overall)).collect();
+            let hard = rs.iter().filter_map(|r| last(&r.hard)).collect();
+            (*m, (overall, hard))
+        })
+        .collect();
     by.iter()
         .map(|(method, rs)| {
             let curves: Vec<&[(f64, f64)]> = rs.iter().map(|r| r.overall.as_slice()).collect();
             let hard: Vec<&[(f64, f64)]> = rs.iter().map(|r| r.hard.as_slice()).collect();
-            let finals: Vec<f64> = rs
-                .iter()
-                .filter_map(|r| r.overall.last().map(|p| p.1))
-                .collect();
-            let hard_finals: Vec<f64> = rs
-                .iter()
-                .filter_map(|r| r.hard.last().map(|p| p.1))
-                .collect();
+            let (finals, hard_finals) = &last_evaluations[method];
+            let difference =
+                |a: &[f64], b: &[f64]| rliable::iqm_difference_interval(a, b, rliable::REPS, 1);
+            let against_baseline = last_evaluations
+                .get(baseline)
+                .filter(|_| *method != baseline)
+                .map(|(base, base_hard)| Against {
+                    overall: difference(finals, base),
+                    hard: (!hard_finals.is_empty() && !base_hard.is_empty())
+                        .then(|| difference(hard_finals, base_hard)),
+                });
             let mean = &means[method];
             let best = mean.iter().fold(
                 (f64::NEG_INFINITY, 0.0),
@@ -95,16 +121,17 @@ pub fn summarise(runs: &[RunCurve], baseline: &str) -> Vec<MethodSummary> {
             MethodSummary {
                 method: method.to_string(),
                 seeds: rs.len(),
-                final_success: mean_std(&finals),
-                final_iqm: rliable::iqm_interval(std::slice::from_ref(&finals), rliable::REPS, 1),
+                final_success: mean_std(finals),
+                final_iqm: rliable::iqm_interval(std::slice::from_ref(finals), rliable::REPS, 1),
                 final_updates: rs
                     .iter()
                     .filter_map(|r| r.overall.last().map(|p| p.0))
                     .sum::<f64>()
                     / rs.len() as f64,
-                final_hard_success: (!hard_finals.is_empty()).then(|| mean_std(&hard_finals)),
+                final_hard_success: (!hard_finals.is_empty()).then(|| mean_std(hard_finals)),
                 best,
                 sei: means.get(baseline).and_then(|b| sei(mean, b)),
+                against_baseline,
                 curve: mean_std_curve(&curves),
                 iqm_curve: iqm_curve(&curves),
                 hard_curve: if hard.iter().all(|h| h.is_empty()) {
@@ -241,6 +268,26 @@ pub fn write_map(
             base.map_or("n/a".to_string(), |b| reached(paper_sei(s, b).0)),
             s.sei.map_or("undefined".to_string(), |v| format!("{v:.2}")),
         );
+    }
+    let differences: Vec<(&str, &Against)> = summaries
+        .iter()
+        .filter_map(|s| Some((s.method.as_str(), s.against_baseline.as_ref()?)))
+        .collect();
+    if !differences.is_empty() {
+        let points = |(d, (lo, hi)): (f64, (f64, f64))| {
+            format!("{:+.1} [{:+.1}, {:+.1}]", 100.0 * d, 100.0 * lo, 100.0 * hi)
+        };
+        md += &format!(
+            "\nFinal IQM less {baseline}'s, in percentage points, with its 95 % interval (each \
+             method's seeds resampled apart):\n\n| method | overall | hard targets |\n|---|---|---|\n"
+        );
+        for (method, d) in differences {
+            md += &format!(
+                "| {method} | {} | {} |\n",
+                points(d.overall),
+                d.hard.map_or("n/a".to_string(), points)
+            );
+        }
     }
     let names: Vec<&str> = summaries
         .first()
@@ -581,6 +628,44 @@ mod tests {
         assert!((mean - 0.3).abs() < 1e-12 && (std - 0.141_421).abs() < 1e-6);
         let (x, m, sd) = curve[0];
         assert!(x == 100.0 && (m - 0.05).abs() < 1e-12 && (sd - 0.070_710_678).abs() < 1e-9);
+    }
+
+    /// Worked by hand: `lsa`'s two seeds end at 0.2 and 0.4 (hard targets 0.1 and 0.3), the
+    /// baseline's one at 0.3 (0.2). Resampling `lsa`'s seeds gives an IQM of 0.2, 0.3 or 0.4,
+    /// so the difference is 0 within [−0.1, +0.1] points·100 on both; the baseline has none.
+    #[test]
+    fn each_method_is_set_against_the_baseline_with_an_interval() {
+        let run = |method: &str, seed, overall: f64, hard: f64| RunCurve {
+            dir: PathBuf::from(format!("{method}{seed}")),
+            map: "studio-2n2h".into(),
+            method: method.into(),
+            seed,
+            overall: vec![(100.0, 0.0), (200.0, overall)],
+            hard: vec![(100.0, 0.0), (200.0, hard)],
+            targets: Vec::new(),
+            info: RunInfo::default(),
+        };
+        let runs = [
+            run("gdan", 1, 0.3, 0.2),
+            run("lsa", 1, 0.2, 0.1),
+            run("lsa", 2, 0.4, 0.3),
+        ];
+        let summaries = summarise(&runs, "gdan");
+        assert!(summaries[0].against_baseline.is_none());
+        let d = summaries[1].against_baseline.as_ref().unwrap();
+        let close = |(p, (lo, hi)): (f64, (f64, f64))| {
+            p.abs() < 1e-12 && (lo + 0.1).abs() < 1e-12 && (hi - 0.1).abs() < 1e-12
+        };
+        assert!(close(d.overall), "{:?}", d.overall);
+        assert!(close(d.hard.unwrap()), "{:?}", d.hard);
+        let out = std::env::temp_dir().join(format!("lsa-against-{}", std::process::id()));
+        let md = write_map("studio-2n2h", &summaries, "gdan", &out).unwrap();
+        assert!(
+            md.contains("| lsa | +0.0 [-10.0, +10.0] | +0.0 [-10.0, +10.0] |"),
+            "{md}"
+        );
+        assert!(!md.contains("| gdan | +"), "{md}");
+        std::fs::remove_dir_all(&out).unwrap();
     }
 
     /// A resumed run's row says its budget is its last part's, and its command resumes it.
