@@ -632,7 +632,7 @@ mod tests {
 
     /// Worked by hand: `lsa`'s two seeds end at 0.2 and 0.4 (hard targets 0.1 and 0.3), the
     /// baseline's one at 0.3 (0.2). Resampling `lsa`'s seeds gives an IQM of 0.2, 0.3 or 0.4,
-    /// so the difference is 0 within [−0.1, +0.1] points·100 on both; the baseline has none.
+    /// so the difference is 0 within [−0.1, +0.1] (±10 points) on both; the baseline has none.
     #[test]
     fn each_method_is_set_against_the_baseline_with_an_interval() {
         let run = |method: &str, seed, overall: f64, hard: f64| RunCurve {

@@ -24,7 +24,7 @@ use super::link::{
     KEY_GOAL, KEY_QUERYING, KEY_RESULT, KEY_ROLLOUT, KEY_RUN, KEY_WEIGHTS, REFUSAL, REPORT_EVERY,
     ROLLOUTS_IN_FLIGHT, Refused, Traffic, zerr,
 };
-use super::local::{Factory, Pub, RolloutSample, node, publish_bytes};
+use super::local::{Factory, Pub, RolloutSample, node, port_error, publish_bytes};
 use super::security::{Security, config};
 use super::wire::{Announce, Seal, bytes_of, ours_only, payload_of, rollout_bytes, seal};
 
@@ -74,7 +74,7 @@ impl LocalWeights {
                 .publisher_builder()
                 .initial_max_slice_len(values.len())
                 .create()
-                .map_err(|e| anyhow!("cannot open the weights port: {e:?}"))?;
+                .map_err(port_error("weights"))?;
             self.publisher = Some((values.len(), publisher));
         }
         let (_, publisher) = self.publisher.as_ref().expect("just made");
@@ -209,24 +209,23 @@ pub fn join(side: &ActorSide) -> Result<(zenoh::Session, Announce)> {
 /// An actor host's side, until SIGINT or SIGTERM, on a session [`join`] opened.
 pub fn actor_side(side: &ActorSide, session: &zenoh::Session, ours: &Seal) -> Result<()> {
     let (node, names) = node(&side.prefix)?;
-    let port = |what: &str, e: &dyn std::fmt::Debug| anyhow!("cannot open the {what} port: {e:?}");
     let rollouts = proto::rollout::open_service(&node, &names)?
         .subscriber_builder()
         .create()
-        .map_err(|e| port("rollout", &e))?;
+        .map_err(port_error("rollout"))?;
     let goals = proto::goal::open_service(&node, &names)?
         .subscriber_builder()
         .create()
-        .map_err(|e| port("goal-state", &e))?;
+        .map_err(port_error("goal-state"))?;
     let results = proto::episode::open_service(&node, &names)?
         .subscriber_builder()
         .create()
-        .map_err(|e| port("episode-result", &e))?;
+        .map_err(port_error("episode-result"))?;
     let querying_service = proto::querying::open_service(&node, &names)?;
     let querying = querying_service
         .publisher_builder()
         .create()
-        .map_err(|e| port("querying", &e))?;
+        .map_err(port_error("querying"))?;
     let mut weights = LocalWeights::open(&node, &names)?;
     let data = |key: &'static str| {
         session

@@ -20,7 +20,7 @@ use super::link::{
     KEY_GOAL, KEY_QUERYING, KEY_RESULT, KEY_ROLLOUT, KEY_RUN, KEY_WEIGHTS, REFUSAL, REPORT_EVERY,
     ROLLOUTS_IN_FLIGHT, Refused, Traffic, zerr,
 };
-use super::local::{node, publish_bytes};
+use super::local::{node, port_error, publish_bytes};
 use super::security::{Security, config};
 use super::wire::{Announce, Seal, bytes_of, payload_of, seal};
 
@@ -60,22 +60,21 @@ pub fn learner_side(side: &LearnerSide, ours: &Seal) -> Result<()> {
         .wait()
         .map_err(|e| anyhow!("cannot listen on {listen}: {e}"))?;
     let (node, names) = node(prefix)?;
-    let port = |what: &str, e: &dyn std::fmt::Debug| anyhow!("cannot open the {what} port: {e:?}");
     let rollout_service = proto::rollout::open_service(&node, &names)?;
     let goal_service = proto::goal::open_service(&node, &names)?;
     let result_service = proto::episode::open_service(&node, &names)?;
     let rollouts = rollout_service
         .publisher_builder()
         .create()
-        .map_err(|e| port("rollout", &e))?;
+        .map_err(port_error("rollout"))?;
     let goals = goal_service
         .publisher_builder()
         .create()
-        .map_err(|e| port("goal-state", &e))?;
+        .map_err(port_error("goal-state"))?;
     let results = result_service
         .publisher_builder()
         .create()
-        .map_err(|e| port("episode-result", &e))?;
+        .map_err(port_error("episode-result"))?;
     // Each actor host has at most ROLLOUTS_IN_FLIGHT queries open; this holds a few hosts'.
     let z_rollouts = session
         .declare_queryable(KEY_ROLLOUT)
@@ -226,15 +225,14 @@ pub fn learner_side(side: &LearnerSide, ours: &Seal) -> Result<()> {
 /// newest weights for a host that asks.
 fn serve_latest(session: &zenoh::Session, side: &LearnerSide, ours: &Seal) -> Result<()> {
     let (node, names) = node(&side.prefix)?;
-    let port = |what: &str, e: &dyn std::fmt::Debug| anyhow!("cannot open the {what} port: {e:?}");
     let weights = proto::weights::open_service(&node, &names)?
         .subscriber_builder()
         .create()
-        .map_err(|e| port("weights", &e))?;
+        .map_err(port_error("weights"))?;
     let querying = proto::querying::open_service(&node, &names)?
         .subscriber_builder()
         .create()
-        .map_err(|e| port("querying", &e))?;
+        .map_err(port_error("querying"))?;
     let latest = |key: &'static str, congestion| {
         session
             .declare_publisher(key)

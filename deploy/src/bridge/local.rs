@@ -19,6 +19,11 @@ pub(super) fn node(prefix: &str) -> Result<(Node<ipc::Service>, ServiceNames)> {
     Ok((node, names))
 }
 
+/// An iceoryx2 port that cannot be opened, as one line naming it.
+pub(super) fn port_error<E: std::fmt::Debug>(what: &'static str) -> impl Fn(E) -> anyhow::Error {
+    move |e| anyhow!("cannot open the {what} port: {e:?}")
+}
+
 /// A publisher into a local service, of payload `T` with user header `H`.
 pub(super) type Pub<T, H = ()> = iceoryx2::port::publisher::Publisher<ipc::Service, T, H>;
 /// A local publish-subscribe service.

@@ -2,9 +2,8 @@
 //! the `#[repr(C)]` payloads as their bytes (a rollout only up to its last step), checked for
 //! length on the way in; and the learner host's answer to a probe.
 
-use proto::MAX_EPISODE_STEPS;
-use proto::STACK_BYTES;
 use proto::rollout::Rollout;
+use proto::{MAX_EPISODE_STEPS, STACK_BYTES};
 use serde::{Deserialize, Serialize};
 
 /// What begins every sealed message.
