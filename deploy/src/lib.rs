@@ -11,6 +11,7 @@
 pub mod bridge;
 pub mod bridge_bench;
 pub mod children;
+pub mod clock;
 pub mod config;
 pub mod dashboard;
 pub mod lock;
@@ -28,6 +29,7 @@ use proto::run_files::{EXIT_DISK_FULL, EXIT_INTERRUPTED, list_checkpoints};
 use report::tensorboard::EventLog;
 
 use crate::children::{Child, describe};
+use crate::clock::utc_now;
 use crate::config::RunConfig;
 
 /// How a run ended.
@@ -107,31 +109,6 @@ impl Restarts {
 
 pub(crate) fn say(line: &str) {
     output::line(&format!("[run] {line}"));
-}
-
-/// The time now in UTC, RFC 3339 to the second.
-pub fn utc_now() -> String {
-    let secs = SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .unwrap_or_default()
-        .as_secs() as i64;
-    let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
-    // Civil date from days since 1970-01-01 (H. Hinnant's algorithm).
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z - era * 146_097;
-    let yoe = (doe - doe / 1_460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let day = doy - (153 * mp + 2) / 5 + 1;
-    let month = if mp < 10 { mp + 3 } else { mp - 9 };
-    let year = yoe + era * 400 + i64::from(month <= 2);
-    format!(
-        "{year:04}-{month:02}-{day:02}T{:02}:{:02}:{:02}Z",
-        rem / 3600,
-        rem / 60 % 60,
-        rem % 60
-    )
 }
 
 /// The commit of the git tree holding `dir`, and whether its tracked files have changes;

@@ -78,7 +78,7 @@ fn main() -> ExitCode {
         }
         _ => None,
     };
-    let now = deploy::utc_now().replace(['-', ':'], "");
+    let now = deploy::clock::utc_now().replace(['-', ':'], "");
     let stamp = format!("{}-{}", &now[..8], &now[9..15]);
     let config = match RunConfig::resolve(
         flags,

@@ -14,6 +14,8 @@ use std::path::Path;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, Ordering};
 
+use crate::clock::utc_now;
+
 /// The run's log file, once [`open_run_log`] has opened it.
 static RUN_LOG: Mutex<Option<File>> = Mutex::new(None);
 /// Set at stdout's first failed write: a closed pipe stays closed.
@@ -58,13 +60,13 @@ pub fn open_run_log(dir: &Path, what: &str) -> std::io::Result<()> {
         .append(true)
         .open(dir.join(RUN_LOG_FILE))?;
     *RUN_LOG.lock().unwrap_or_else(|e| e.into_inner()) = Some(file);
-    line(&format!("[run] ==== started {} · {what}", crate::utc_now()));
+    line(&format!("[run] ==== started {} · {what}", utc_now()));
     Ok(())
 }
 
 /// Writes the stop line (`how` the run ended) to both and closes the run log.
 pub fn close_run_log(how: &str) {
-    line(&format!("[run] ==== stopped {} · {how}", crate::utc_now()));
+    line(&format!("[run] ==== stopped {} · {how}", utc_now()));
     RUN_LOG.lock().unwrap_or_else(|e| e.into_inner()).take();
 }
 
