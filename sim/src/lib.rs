@@ -66,8 +66,8 @@ use look::Look;
 use map::{MapGeometry, Wall};
 use render::{Renderer, Sprite};
 
-/// Half-width of the player's box (Doom's player radius).
-pub const PLAYER_HALF_WIDTH: f64 = 16.0;
+pub use motion::PLAYER_HALF_WIDTH;
+
 /// Half-width of an item's box (Doom's pickup radius).
 pub const ITEM_HALF_WIDTH: f64 = 20.0;
 /// Momentum added by one tic of running forward thrust (units/tic).

@@ -24,8 +24,10 @@
 
 use nalgebra::{Point2, Vector2};
 
-use crate::PLAYER_HALF_WIDTH;
 use crate::map::Wall;
+
+/// Half-width of the player's box (Doom's player radius).
+pub const PLAYER_HALF_WIDTH: f64 = 16.0;
 
 /// The longest step, on either axis (Doom: the radius less one unit).
 const MAX_STEP: f64 = PLAYER_HALF_WIDTH - 1.0;
